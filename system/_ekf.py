@@ -249,9 +249,11 @@ class _RangeEKF(eqx.Module):
     def run(self, run, *, key=None):
         """Filter a :class:`system._scenario.ScenarioRun` -> :class:`EKFResult`.
 
-        ``key`` is unused (the float filter is deterministic); it is accepted so every
-        filter has one interface. Inputs are validated when concrete; under ``jit``/``vmap``
-        they are not, and the result's counts report what happened.
+        A measured range that is NaN (or inf) is skipped and counted in ``skipped``; an
+        estimate within ``min_range`` of the beacon is not updated and is counted in
+        ``near_beacon``. ``key`` is unused (the float filter is deterministic); it is
+        accepted so every filter has one interface. Inputs are validated when concrete;
+        under ``jit``/``vmap`` they are not, and the result's counts report what happened.
         """
         del key
         _check_run(run)

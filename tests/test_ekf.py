@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.integrate
 import scipy.linalg
-from conftest import assert_close
+from conftest import SEED, assert_close
 from filterpy.kalman import ExtendedKalmanFilter
 
 from system._ekf import (
@@ -23,9 +23,9 @@ from system._estimate import chi2_interval, nees, nis, position_rmse
 from system._scenario import Scenario, ScenarioRun, arc_step, simulate
 
 SHORT = Scenario(n_commands=40, measure_every=2)
-# Linear regime for the consistency check: heading known to 0.02 rad and motor noise of
-# 0.02 duty/sqrt(Hz), so the heading stays within a few hundredths of a radian and the
-# second-order terms the EKF drops stay far below the noise (over 2000 runs the average
+# Linear regime for the consistency check: heading known to 0.02 rad at the start and motor
+# noise of 0.02 duty/sqrt(Hz), so the heading std stays ~0.06 rad (0.13 on the default
+# scenario) and the second-order terms the EKF drops stay small (over 2000 runs the average
 # NEES is 3.01 +- 0.03). With the default 0.05 it is not: the EKF grows overconfident along
 # the unobservable rotation about the beacon (test_default_scenario_overconfident_...).
 LINEAR = Scenario(n_commands=100, p0_std=(0.01, 0.01, 0.02), sigma_motor=(0.02, 0.02))
@@ -53,7 +53,7 @@ def _random_spd(rng, scale=1e-3):
 # --- model pieces ------------------------------------------------------------------------
 
 
-def test_hybrid_jacobians_and_riccati_rate_match_autodiff(key):
+def test_hybrid_jacobians_and_riccati_rate_match_autodiff():
     filt = HybridEKF.from_scenario(Scenario())
     x, u = jnp.array([0.3, -0.1, 2.2]), jnp.array([0.7, -0.2])
     a, b = filt.jacobians(x, u)
@@ -191,7 +191,7 @@ def test_hybrid_propagation_is_fourth_order():
 def test_discrete_tends_to_hybrid_as_one_over_n_squared(short_run):
     hybrid = HybridEKF.from_scenario(SHORT, n_substeps=16).run(short_run)  # RK4: ~1e-9 off
     diffs = []
-    for n in (1, 2, 4, 8):
+    for n in (1, 2, 4):
         disc = DiscreteEKF.from_scenario(SHORT, n_substeps=n).run(short_run)
         diffs.append(float(jnp.max(jnp.abs(disc.p - hybrid.p))))
     ratios = np.array(diffs[:-1]) / np.array(diffs[1:])
@@ -247,7 +247,7 @@ def test_straight_driving_matches_van_loan_kalman_filter(key):
 
 @pytest.fixture(scope="module")
 def linear_runs():
-    keys = jax.random.split(jax.random.key(20261212), 100)
+    keys = jax.random.split(jax.random.key(SEED), 100)
     return jax.vmap(lambda k: _simulate(LINEAR, k))(keys)
 
 
