@@ -167,7 +167,7 @@ class _RangeEKF(eqx.Module):
         check_finite("beacon", self.beacon, "m")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be a finite number > 0 (s); got {self.dt}")
-        if int(self.n_substeps) != self.n_substeps or self.n_substeps < 1:
+        if not isinstance(self.n_substeps, int | np.integer) or self.n_substeps < 1:
             raise ValueError(f"n_substeps must be an integer >= 1; got {self.n_substeps}")
         if not (np.isfinite(self.min_range) and self.min_range > 0):
             raise ValueError(f"min_range must be a finite number > 0 (m); got {self.min_range}")

@@ -409,6 +409,7 @@ def test_estimate_on_the_beacon_is_not_updated_and_gradients_stay_finite():
         ({"motor_map": jnp.eye(3)}, "motor_map"),
         ({"dt": 0.0}, "dt"),
         ({"n_substeps": 0}, "n_substeps"),
+        ({"n_substeps": 2.0}, "n_substeps"),
         ({"min_range": -1.0}, "min_range"),
     ],
 )
