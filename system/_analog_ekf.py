@@ -1,0 +1,471 @@
+"""The mixed-signal hybrid EKF (thesis 7.4.1): analog propagation, digital scalar update.
+
+What is analog (continuous time, ``tau_scale`` faster than the world):
+
+- the estimate: the analog odometry computer (:class:`system.AnalogOdometer`) integrates
+  xdot = f(x, u) (4.1) on its theta, x and y nodes, wraps and all;
+- the covariance: :class:`system._covariance_computer.CovarianceComputer` integrates the
+  six unique entries of P by (7.1), A and B taken from the odometer's own multiplier and
+  shaper currents (translinear blocks), Q from three more multipliers and mirrors.
+
+What is digital (once per range measurement, the chip of thesis Fig. 7.4): an ADC reads the
+nine node voltages (x, y, V_theta plus the reset counter, six P entries), a small digital
+core does the scalar range update (one square root, two divisions, no matrix inverse) with
+the Joseph form, and a DAC writes the nine posterior values back onto their nodes (a
+sampled write, so kT/C is left on each node when noise is on). The converters are
+``adc_bits`` wide over each channel's range (x, y: the rails; theta: the reset thresholds;
+P: the entry's design full scale); the digital arithmetic is taken as exact (wide words:
+its rounding is far below the converters' LSB). Quantisation passes gradients straight
+through (its derivative is taken as 1), so a loss sees the analog values' sensitivity.
+
+Energy (a model, every figure an assumption stated here):
+
+- analog: V_DD * (sum of every bias current) * operation time; the computer runs
+  ``tau_scale`` faster than the world and is power-gated between commands, so a command
+  of dt world seconds costs dt / tau_scale seconds of operation;
+- conversions: 2 ** bits * ``adc_fom_j`` per conversion (Walden figure of merit). The
+  default 121 fJ per conversion step is Scott, Boser and Pister's low-energy SAR ADC
+  (IEEE JSSC 38(7), 2003: 31 pJ per 8-bit conversion, 0.25 um CMOS); a DAC write is priced
+  as one conversion (a SAR's own DAC does a write per conversion, so this is an upper
+  bound). 18 conversions per update (9 read, 9 write);
+- digital: :data:`UPDATE_OPS` counted by hand from :meth:`AnalogEKF.update` on 32-bit
+  words, priced by :mod:`digital`'s cycle and power models (``digital_preset``).
+"""
+
+from typing import NamedTuple
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import digital
+from analog._block import field_array
+from analog._checks import check_positive_finite, concrete
+from system._covariance_computer import CovarianceComputer
+from system._estimate import EKFResult
+from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands
+
+ADC_FOM_J = 31e-12 / 2**8  # J per conversion step (Scott, Boser, Pister, JSSC 2003)
+CONVERSIONS_PER_UPDATE = 18  # read x, y, theta, 6 P entries; write the same nine
+# The digital update on 32-bit words, counted from ``update``: d = p - b (2 add), r^2 (2 mul,
+# 1 add), r (1 sqrt), on-beacon and finite tests (2 compare), H = d / r (1 div, 2 mul),
+# b = P H' (6 mul, 3 add), S = H b + R (2 mul, 2 add), 1/S (1 div), K = b / S (3 mul),
+# nu = z - r (1 add), x + K nu (3 mul, 3 add), Joseph P - K b' - b K' + S K K' on the six
+# unique entries (4 mul, 3 add each), the write margin on the diagonal (3 add).
+UPDATE_OPS = {"add": 33, "mul": 42, "div": 2, "sqrt": 1, "compare": 2}
+# Position and heading variance full scales of the default Scenario: about twice the largest
+# the float hybrid EKF reaches on it (16 runs: 2.7e-3 m^2, 0.052 rad^2).
+DEFAULT_P_POS = 5e-3
+DEFAULT_P_THETA = 0.1
+
+
+class AnalogDiagnostics(NamedTuple):
+    """Out-of-range counts of a run (substeps, or updates for ``clipped``)."""
+
+    saturated: jax.Array  # odometer substeps with a multiplier input out of range
+    railed: jax.Array  # odometer substeps with x or y at a rail
+    overrun: jax.Array  # theta steps that needed two resets
+    cov_saturated: jax.Array  # covariance substeps with a multiplier input out of range
+    cov_railed: jax.Array  # covariance substeps with a node at a rail
+    clipped: jax.Array  # conversions beyond their channel's range
+
+
+class AnalogEKF(eqx.Module):
+    """The mixed-signal hybrid EKF; its parameters are its blocks' parameters.
+
+    Attributes:
+        odometer: the analog odometry computer (the estimate).
+        covariance: the analog covariance computer (P).
+        beacon: (x, y), m.
+        range_variance: R, m^2.
+        v_dd: supply of the analog computer, V.
+        adc_fom_j: converter energy per conversion step, J.
+        dt: static; world seconds per command.
+        adc_bits: static; converter width (``None``: ideal converters).
+        min_range: static; no update with the estimate closer than this to the beacon, m.
+        digital_preset: static; a :func:`digital.energy_presets` name pricing the update.
+    """
+
+    odometer: AnalogOdometer
+    covariance: CovarianceComputer
+    beacon: jax.Array = field_array()
+    range_variance: jax.Array = field_array()
+    v_dd: jax.Array = field_array(default=5.0)
+    adc_fom_j: jax.Array = field_array(default=ADC_FOM_J)
+    dt: float = eqx.field(static=True, default=0.5)
+    adc_bits: int | None = eqx.field(static=True, default=12)
+    min_range: float = eqx.field(static=True, default=1e-3)
+    digital_preset: str = eqx.field(static=True, default="datasheet")
+
+    def __check_init__(self):
+        check_positive_finite("range_variance", self.range_variance, "m^2")
+        check_positive_finite("v_dd", self.v_dd, "V")
+        check_positive_finite("adc_fom_j", self.adc_fom_j, "J per conversion step")
+        b = concrete(self.beacon)
+        if b is not None and (b.shape != (2,) or not np.all(np.isfinite(b))):
+            raise ValueError(f"beacon must be a finite (x, y) in m; got {b}")
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ValueError(f"dt must be a finite number > 0 (s); got {self.dt}")
+        if self.adc_bits is not None and not (
+            isinstance(self.adc_bits, int) and 4 <= self.adc_bits <= 24
+        ):
+            raise ValueError(f"adc_bits must be an int in [4, 24] or None; got {self.adc_bits}")
+        if not (np.isfinite(self.min_range) and self.min_range > 0):
+            raise ValueError(f"min_range must be a finite distance > 0 (m); got {self.min_range}")
+        if self.digital_preset not in digital.energy_presets():
+            raise ValueError(
+                f"digital_preset must be one of {sorted(digital.energy_presets())}; "
+                f"got {self.digital_preset!r}"
+            )
+
+    # -- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def from_scenario(
+        cls,
+        scenario,
+        *,
+        odometer=None,
+        p_pos=None,
+        p_theta=None,
+        adc_bits=12,
+        n_substeps=8,
+        min_range=1e-3,
+        **design,
+    ):
+        """The thesis odometer for the scenario's motor map and a covariance computer sized
+        for its motor noise.
+
+        Args:
+            scenario: a :class:`system._scenario.Scenario`.
+            odometer: the odometer to use (default: ``AnalogOdometer.thesis`` for the
+                scenario's motor map with ``n_substeps``).
+            p_pos, p_theta: full scales of the position (m^2) and heading (rad^2)
+                variance nodes; default the larger of :data:`DEFAULT_P_POS` /
+                :data:`DEFAULT_P_THETA` and twice the scenario's initial variance.
+            adc_bits: converter width, or ``None`` for ideal converters.
+            n_substeps: steps per command of the circuit simulation.
+            min_range: m.
+            **design: passed to :meth:`CovarianceComputer.design` (spans, i_gm, ...).
+        """
+        if odometer is None:
+            odometer = AnalogOdometer.thesis(scenario.motor_map, n_substeps=n_substeps)
+        p0 = np.asarray(scenario.p0_std, dtype=float) ** 2
+        p_pos = max(DEFAULT_P_POS, 2 * p0[:2].max()) if p_pos is None else p_pos
+        p_theta = max(DEFAULT_P_THETA, 2 * p0[2]) if p_theta is None else p_theta
+        c = np.asarray(scenario.motor_map, dtype=float)
+        m = c @ np.asarray(scenario.sigma_motor_matrix) @ c.T
+        cov = CovarianceComputer.design(odometer, m, p_pos, p_theta, **design)
+        return cls(
+            odometer=odometer,
+            covariance=cov,
+            beacon=scenario.beacon,
+            range_variance=scenario.range_variance,
+            dt=float(scenario.dt),
+            adc_bits=adc_bits,
+            min_range=min_range,
+        )
+
+    def replace(self, **changes):
+        """A copy with fields replaced (validated like a new filter)."""
+        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        return type(self)(**{**fields, **changes})
+
+    def mismatch(self, key, process=None):
+        """A die: the odometer's and the covariance computer's blocks each drawn (Pelgrom)."""
+        k_odo, k_cov = jax.random.split(key)
+        return eqx.tree_at(
+            lambda f: (f.odometer, f.covariance),
+            self,
+            (self.odometer.mismatch(k_odo, process), self.covariance.mismatch(k_cov, process)),
+        )
+
+    def trim(self):
+        """Per-die offset calibration: every multiplier's output offset at zero input
+        cancelled (odometer and covariance computer) and the transconductors' references
+        moved to their zero-output points."""
+        out = eqx.tree_at(lambda f: f.covariance, self, self.covariance.trim())
+        for name in ("mult_x", "mult_y"):
+            m = getattr(out.odometer, name)
+            out = eqx.tree_at(
+                lambda f, n=name: getattr(f.odometer, n).i_offset_out,
+                out,
+                m.i_offset_out - m(0.0, 0.0),
+            )
+        return out
+
+    # -- energy ---------------------------------------------------------------------------
+
+    def bias_currents(self):
+        """Every bias current of the analog part (odometer, then covariance computer), A."""
+        return jnp.concatenate([self.odometer.bias_currents(), self.covariance.bias_currents()])
+
+    def bias_current_table(self):
+        """Block name -> number of bias currents."""
+        table = {f"odometer.{n}": c for n, c in self.odometer.bias_current_table().items()}
+        for n, b in self.covariance.blocks.items():
+            table[f"covariance.{n}"] = int(b.bias_currents().size)
+        table["covariance.i_q33"] = 1
+        return table
+
+    def operation_time(self):
+        """Circuit seconds of operation per command, dt / tau_scale (power-gated between)."""
+        return self.dt / self.odometer.theta.tau_scale
+
+    def energy_per_command(self):
+        """Analog propagation energy of one command, J: V_DD (sum I_bias) dt / tau_scale."""
+        return self.v_dd * jnp.sum(self.bias_currents()) * self.operation_time()
+
+    def energy_per_conversion(self):
+        """J per ADC or DAC conversion, 2^bits * FoM (16 bits where the converters are ideal)."""
+        bits = 16 if self.adc_bits is None else self.adc_bits
+        return self.adc_fom_j * 2.0**bits
+
+    def digital_update_cost(self):
+        """``digital.cost_summary`` of one update's operations (32-bit words)."""
+        return digital.cost_summary(digital.OpCount.from_counts(UPDATE_OPS, word=32))
+
+    def energy_per_update(self, measure_every=1):
+        """Energy of one measurement cycle, J: ``measure_every`` commands of analog
+        propagation, the 18 conversions and the digital update.
+
+        Returns a dict: ``analog_j``, ``conversion_j``, ``digital_j``, ``total_j``.
+        """
+        if int(measure_every) < 1:
+            raise ValueError(f"measure_every must be an integer >= 1; got {measure_every}")
+        analog_j = self.energy_per_command() * int(measure_every)
+        conv_j = CONVERSIONS_PER_UPDATE * self.energy_per_conversion()
+        digital_j = self.digital_update_cost()["energy_j"][self.digital_preset]
+        return {
+            "analog_j": analog_j,
+            "conversion_j": conv_j,
+            "digital_j": jnp.asarray(digital_j, dtype=float),
+            "total_j": analog_j + conv_j + digital_j,
+        }
+
+    def energy_per_second(self, scenario):
+        """Average power over the scenario's operation, W (J per world second)."""
+        per = self.energy_per_update(scenario.measure_every)["total_j"]
+        return per / (scenario.measure_every * scenario.dt)
+
+    # -- converters -----------------------------------------------------------------------
+
+    def _convert(self, v, low, high):
+        """A conversion of node voltage ``v`` on the channel [low, high] V, and whether it
+        clipped. Straight-through gradient."""
+        clipped = (v < low) | (v > high)
+        if self.adc_bits is None:
+            return v, clipped
+        lsb = (high - low) / 2.0**self.adc_bits
+        code = jnp.clip(jnp.round((v - low) / lsb), 0.0, 2.0**self.adc_bits - 1.0)
+        q = low + code * lsb
+        return v + jax.lax.stop_gradient(q - v), clipped
+
+    def _pose_channels(self):
+        o = self.odometer
+        low = jnp.stack([o.x.v_rail_low, o.y.v_rail_low, o.reset.v_min])
+        high = jnp.stack([o.x.v_rail_high, o.y.v_rail_high, o.reset.v_max])
+        return low, high
+
+    def read(self, state, v6):
+        """What the digital side sees: the pose (3,) and P entries (6,) through the ADC, and
+        the number of clipped conversions."""
+        lo, hi = self._pose_channels()
+        nodes = jnp.stack([state.v_x, state.v_y, state.theta.v])
+        q, clip_x = self._convert(nodes, lo, hi)
+        st = state._replace(v_x=q[0], v_y=q[1], theta=state.theta._replace(v=q[2]))
+        plo, phi = self.covariance.channel_ranges()
+        qp, clip_p = self._convert(v6, plo, phi)
+        clipped = jnp.sum(clip_x) + jnp.sum(clip_p)
+        return self.odometer.pose(st), self.covariance.entries(qp), clipped
+
+    def write(self, state, v6, pose, p6, *, key=None):
+        """The nodes after the DAC writes ``pose`` and ``p6`` (kT/C with ``key``)."""
+        o, cov = self.odometer, self.covariance
+        theta_v = o.sine.angle_map.voltage(pose[2] - 2 * jnp.pi * state.wraps)
+        nodes = jnp.stack(
+            [o.v_x0 + o.volts_per_m * pose[0], o.v_y0 + o.volts_per_m * pose[1], theta_v]
+        )
+        lo, hi = self._pose_channels()
+        nodes, _ = self._convert(nodes, lo, hi)
+        plo, phi = cov.channel_ranges()
+        v6_new, _ = self._convert(cov.voltages(p6 + self._write_margin()), plo, phi)
+        if key is not None:
+            k_x, k_p = jax.random.split(key)
+            rms = jnp.stack([o.x.ktc_noise_rms(), o.y.ktc_noise_rms(), o.theta.ktc_noise_rms()])
+            nodes = nodes + rms * jax.random.normal(k_x, (3,))
+            v6_new = v6_new + cov.nodes.ktc_noise_rms() * jax.random.normal(k_p, (6,))
+        st = state._replace(v_x=nodes[0], v_y=nodes[1], theta=state.theta._replace(v=nodes[2]))
+        return st, v6_new
+
+    def _write_margin(self):
+        """What the digital side adds to the diagonal before the DAC write, (6,) units of P.
+
+        Each diagonal entry is raised by half an LSB of its own and of every off-diagonal
+        entry of its row, so the rounding error matrix is diagonally dominant, hence PSD,
+        and the written P is at least the exact posterior: quantisation cannot make it
+        indefinite (Gershgorin)."""
+        if self.adc_bits is None:
+            return jnp.zeros(6)
+        cov = self.covariance
+        low, high = cov.channel_ranges()
+        half = 0.5 * (high - low) / 2.0**self.adc_bits / cov.volts_per_unit
+        xx, xy, xt, yy, yt, tt = half
+        zero = jnp.zeros_like(xx)
+        return jnp.stack([xx + xy + xt, zero, zero, yy + xy + yt, zero, tt + xt + yt])
+
+    # -- the digital update ---------------------------------------------------------------
+
+    def update(self, x, p6, z):
+        """The scalar range update on converted values (Joseph form, six unique entries).
+
+        Returns (x_post, p6_post, innovation, S, updated, near_beacon); ``z`` NaN: none.
+        """
+        d = x[:2] - self.beacon
+        far = jnp.sum(d**2) > self.min_range**2
+        d = jnp.where(far, d, jnp.array([1.0, 0.0]))
+        r = jnp.sqrt(jnp.sum(d**2))
+        h = jnp.concatenate([d / r, jnp.zeros(1)])
+        p = unpack(p6)
+        ph = p @ h
+        s = jnp.where(far, h @ ph + self.range_variance, self.range_variance)
+        finite = jnp.isfinite(z)
+        ok = finite & far
+        nu = jnp.where(ok, z, r) - r
+        k = ph / s
+        joseph = p - jnp.outer(k, ph) - jnp.outer(ph, k) + s * jnp.outer(k, k)
+        x_new = jnp.where(ok, x + k * nu, x)
+        p_new = jnp.where(ok, pack(joseph), p6)
+        return x_new, p_new, nu, s, ok, finite & ~far
+
+    # -- simulation -----------------------------------------------------------------------
+
+    def _substep(self, state, v6, drive, h, key):
+        o = self.odometer
+        k_odo, k_cov = (None, None) if key is None else jax.random.split(key)
+        new, flags = o._substep(state, drive, h, k_odo)
+        # theta at mid-step for the covariance computer's quadrature (noise-free: its shot
+        # noise, tens of uV, is far below what moves the shapers' outputs).
+        mid = o.reset.step_exact(o.theta, state.theta, drive["i_omega"], h / 2)
+        v_th = jnp.stack([state.theta.v, mid.state.v, new.theta.v])
+        sig = o.evaluate({**drive, "v_theta": v_th})
+        signals = tuple(sig[n] for n in ("i_cos", "i_sin", "i_xdot", "i_ydot"))
+        step = self.covariance.step(v6, signals, h, key=k_cov)
+        return new, step.v, (*flags, step.saturated, step.railed)
+
+    def initial_nodes(self, x0, p0, *, key=None):
+        """Odometer state and P node voltages after writing (x0, P0) through the DAC."""
+        x0 = jnp.asarray(x0, dtype=float)
+        wrapped = (x0[2] + jnp.pi) % (2 * jnp.pi) - jnp.pi
+        state = self.odometer.initial_state(x0.at[2].set(wrapped))
+        state = state._replace(wraps=jnp.round((x0[2] - wrapped) / (2 * jnp.pi)))
+        v6 = self.covariance.voltages(pack(jnp.asarray(p0, dtype=float)))
+        return self.write(state, v6, x0, pack(jnp.asarray(p0, dtype=float)), key=key)
+
+    def run(self, run, *, key=None):
+        """Filter a :class:`system._scenario.ScenarioRun` -> :class:`EKFResult`.
+
+        ``key`` turns on the blocks' transient noise (shot noise on every node, kT/C at
+        resets and at every DAC write); ``None`` for the noiseless circuit.
+        """
+        return self.run_diagnosed(run, key=key)[0]
+
+    def run_diagnosed(self, run, *, key=None):
+        """:meth:`run` and the :class:`AnalogDiagnostics` of the run."""
+        _check_run(run, self.dt)
+        return _filter(self, run.x0, run.p0, run.u, run.z, run.measured, key)
+
+
+@eqx.filter_jit
+def _filter(filt, x0, p0, u, z, measured, key):
+    o, cov = filt.odometer, filt.covariance
+    u = jnp.asarray(u, dtype=float)
+    measured = jnp.asarray(measured, bool)
+    z_in = jnp.asarray(z, dtype=float)
+    z = jnp.where(measured, z_in, jnp.nan)
+    h = filt.operation_time() / o.n_substeps
+    drives = o.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
+    drives = {s: drives[s] for s in DRIVE_SIGNALS}
+    k0 = None if key is None else jax.random.fold_in(key, u.shape[0])
+    state0, v60 = filt.initial_nodes(x0, p0, key=k0)
+
+    def command(carry, inputs):
+        state, v6 = carry
+        k, drive, z_k = inputs
+        ckey = None if key is None else jax.random.fold_in(key, k)
+        k_sub, k_write = (None, None) if ckey is None else jax.random.split(ckey)
+
+        def sub(c, j):
+            skey = None if k_sub is None else jax.random.fold_in(k_sub, j)
+            st, v, flags = filt._substep(*c, drive, h, skey)
+            return (st, v), flags
+
+        (state, v6), flags = jax.lax.scan(sub, (state, v6), jnp.arange(o.n_substeps))
+        prior_p6 = cov.entries(v6)
+        x_read, p_read, clipped = filt.read(state, v6)
+        x_new, p_new, nu, s, ok, near = filt.update(x_read, p_read, z_k)
+        w_state, w_v6 = filt.write(state, v6, x_new, p_new, key=k_write)
+        state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), w_state, state)
+        v6 = jnp.where(ok, w_v6, v6)
+        counts = jnp.stack([jnp.sum(f) for f in flags] + [jnp.where(ok, clipped, 0)])
+        out = (o.pose(state), cov.entries(v6), prior_p6, nu, s, ok, near, counts)
+        return (state, v6), out
+
+    steps = jnp.arange(u.shape[0])
+    _, (xs, p6s, priors, nu, s, ok, near, counts) = jax.lax.scan(
+        command, (state0, v60), (steps, drives, z)
+    )
+    xs = jnp.concatenate([o.pose(state0)[None], xs])
+    p6s = jnp.concatenate([cov.entries(v60)[None], p6s])
+    ps = jax.vmap(unpack)(p6s)
+    eigs = jnp.linalg.eigvalsh(
+        jax.lax.stop_gradient(jnp.concatenate([ps, jax.vmap(unpack)(priors)]))
+    )
+    totals = jnp.sum(counts, axis=0)
+    result = EKFResult(
+        x=xs,
+        p=ps,
+        innovation=jnp.where(ok, nu, 0.0),
+        innovation_var=s,
+        updated=ok,
+        skipped=jnp.sum(measured & ~jnp.isfinite(z_in)),
+        near_beacon=jnp.sum(near),
+        min_eig=jnp.min(eigs),
+        max_asymmetry=jnp.zeros(()),  # six entries: symmetric by construction
+    )
+    return result, AnalogDiagnostics(*totals)
+
+
+def pack(p):
+    """The six unique entries (xx, xy, xt, yy, yt, tt) of a symmetric 3x3 P (the mean of
+    the two triangles)."""
+    s = 0.5 * (p + p.T)
+    return jnp.stack([s[0, 0], s[0, 1], s[0, 2], s[1, 1], s[1, 2], s[2, 2]])
+
+
+def unpack(p6):
+    """The symmetric 3x3 P of its six unique entries."""
+    xx, xy, xt, yy, yt, tt = p6
+    return jnp.stack([jnp.stack([xx, xy, xt]), jnp.stack([xy, yy, yt]), jnp.stack([xt, yt, tt])])
+
+
+def _check_run(run, dt):
+    """Shapes always; values (commands, finite x0, symmetric positive definite p0) when
+    concrete."""
+    u_shape = np.shape(run.u)
+    if len(u_shape) != 2 or u_shape[1] != 2:
+        raise ValueError(f"u must have shape (K, 2) (duty cycles); got {u_shape}")
+    n = u_shape[0]
+    for name, shape in (("z", (n,)), ("measured", (n,)), ("x0", (3,)), ("p0", (3, 3))):
+        if tuple(np.shape(getattr(run, name))) != shape:
+            raise ValueError(f"{name} must have shape {shape}; got {np.shape(getattr(run, name))}")
+    _check_commands(run.u, dt)
+    x0, p0 = concrete(run.x0), concrete(run.p0)
+    if x0 is not None and not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be finite (m, m, rad); got {x0}")
+    if p0 is not None:
+        if not np.all(np.isfinite(p0)) or not np.allclose(p0, p0.T, rtol=1e-9, atol=0.0):
+            raise ValueError("p0 must be a finite symmetric 3x3 covariance")
+        if np.linalg.eigvalsh(p0).min() <= 0:
+            raise ValueError(f"p0 must be positive definite; eigenvalues {np.linalg.eigvalsh(p0)}")
