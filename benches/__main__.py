@@ -18,6 +18,7 @@ BENCHES = {
     "odometry": "benches.odometry",
     "digital": "benches.digital",
     "spice": "benches.spice",
+    "throughput": "benches.throughput",
 }
 
 

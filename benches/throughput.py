@@ -1,0 +1,624 @@
+"""The scaling and throughput bench: cost of the batched analog simulation (issue #6).
+
+``python -m benches --only throughput`` writes ``throughput.json`` / ``throughput.md`` and a
+log-log figure. A *step* is one command interval (``n_substeps`` circuit substeps); an
+*instance* is one mismatched die with its own transient-noise key. Every cost is split into
+compile time (tracing, lowering and XLA compilation, timed on its own) and run time (calls
+of the compiled executable), and compared with scipy's ``solve_ivp`` on the same circuit
+equations (:func:`system._reference.simulate_scipy`), measured in the same run.
+
+The Monte Carlo scales out over every JAX device without new code: :func:`sharded_monte_carlo`
+places the die axis on a one-axis :class:`jax.sharding.Mesh` over ``jax.devices()``. The bench
+shows it on forced host devices by running itself in a child process
+(``python -m benches.throughput --sharded-probe CONFIG_JSON``) whose ``XLA_FLAGS`` ask for
+them before JAX starts.
+"""
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from benches._report import BenchOutput, Table
+from system import AnalogOdometer, odometry_closed_form
+from system._reference import simulate_scipy
+
+DIE_AXIS = "dies"  # the mesh axis the instances are spread over
+PROBE_FLAG = "--sharded-probe"
+READY = "compiled"  # what the probe child prints before it waits to time
+
+
+@dataclass(frozen=True)
+class Config:
+    instances: tuple = (1, 10, 100, 1000, 10_000)  # dies in the instance sweep
+    instance_steps: int = 10  # commands per die in the instance sweep ...
+    max_instance_steps: int = 20_000  # ... fewer for big batches, so a point costs at most this
+    steps: tuple = (10, 100, 1000)  # commands in the steps sweep
+    steps_instances: int = 10  # dies in the steps sweep
+    scipy_sequences: int = 2  # solve_ivp runs of instance_steps commands (nominal die)
+    grad_steps: int = 10  # commands of the forward / gradient timing
+    shard_devices: int = 2  # forced host devices of the sharded probe; 0 skips it
+    shard_instances: int = 1000  # dies of the sharded probe (a multiple of shard_devices)
+    shard_steps: int = 10
+    min_run_s: float = 0.2  # short calls are repeated until this much run time, s
+    compile_workers: int = 2  # executables compiled at once (one per core)
+    dt: float = 0.5  # world s per command
+    seed: int = 0
+
+    @classmethod
+    def full(cls):
+        return cls()
+
+    @classmethod
+    def quick(cls):
+        # Compiling dominates (seconds per executable, whatever its size), so quick keeps
+        # three executables and leaves the two-device child (its own compiles) out.
+        return cls(
+            instances=(1, 1000),
+            steps=(10, 100),
+            steps_instances=1,
+            scipy_sequences=1,
+            shard_devices=0,
+            min_run_s=0.1,
+        )
+
+    @classmethod
+    def tiny(cls):
+        return cls(
+            instances=(1, 2),
+            instance_steps=2,
+            steps=(2,),
+            steps_instances=1,
+            scipy_sequences=1,
+            grad_steps=2,
+            shard_devices=0,
+            min_run_s=0.0,
+        )
+
+    def steps_for(self, instances):
+        """Commands per die at a batch of ``instances`` in the instance sweep."""
+        return max(1, min(self.instance_steps, self.max_instance_steps // instances))
+
+    def points(self):
+        """Every (instances, steps) the two sweeps measure, each once."""
+        grid = {(n, self.steps_for(n)) for n in self.instances}
+        return sorted(grid | {(self.steps_instances, k) for k in self.steps})
+
+
+# -- the Monte Carlo ----------------------------------------------------------------------
+
+
+@eqx.filter_jit
+def draw_dies(odometer, keys):
+    """A batch of mismatched dies, one per key (leaves get a leading die axis)."""
+    return jax.vmap(lambda k: odometer.mismatch(k))(keys)
+
+
+def random_commands(key, n_sequences, n_commands):
+    """Duty cycles uniform in [-1, 1], (n_sequences, n_commands, 2)."""
+    return jax.random.uniform(key, (n_sequences, n_commands, 2), minval=-1.0, maxval=1.0)
+
+
+def _poses(dies, u, dt, keys):
+    """(dies, sequences, K+1, 3) poses; die ``i`` runs every sequence ``j`` of ``u``
+    (sequences, K, 2) under transient noise keyed ``fold_in(keys[i], j)``."""
+
+    def die(o, k):
+        return jax.vmap(lambda uu, j: o.simulate(uu, dt, key=jax.random.fold_in(k, j)).pose)(
+            u, jnp.arange(u.shape[0])
+        )
+
+    return jax.vmap(die)(dies, keys)
+
+
+@eqx.filter_jit
+def monte_carlo(dies, u, dt, keys):
+    """Jitted Monte Carlo: ``dies`` (batched over a leading axis, e.g. from :func:`draw_dies`),
+    ``u`` (sequences, K, 2) duty cycles, ``dt`` world s per command, one key per die ->
+    (dies, sequences, K+1, 3) world poses (m, m, rad). See :func:`_poses` for the keys."""
+    return _poses(dies, u, dt, keys)
+
+
+def device_mesh(devices=None):
+    """A one-axis mesh (axis ``"dies"``) over ``devices`` (default: all of ``jax.devices()``)."""
+    devices = jax.devices() if devices is None else list(devices)
+    return Mesh(np.array(devices), (DIE_AXIS,))
+
+
+def shard_dies(tree, mesh):
+    """``tree`` (dies and/or keys, leading die axis on every leaf) spread over ``mesh``."""
+    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec(DIE_AXIS)))
+
+
+def sharded_monte_carlo(odometer, u, dt, keys, mesh=None):
+    """:func:`monte_carlo` of the dies ``odometer.mismatch(k)`` for ``k`` in ``keys``, with the
+    die axis sharded over ``mesh`` (default: every JAX device), so many devices share the
+    batch with no other change of code. Each die is computed as in the unsharded run.
+
+    Args:
+        odometer: the nominal (unbatched) computer; dies are drawn from it.
+        u: duty cycles (sequences, K, 2), the same for every die.
+        dt: world s per command.
+        keys: (dies,) keys, mismatch and noise of each die; dies a multiple of the mesh size.
+        mesh: a :class:`jax.sharding.Mesh` with a ``"dies"`` axis (see :func:`device_mesh`).
+
+    Returns:
+        (dies, sequences, K+1, 3) poses, sharded over the mesh along the die axis.
+    """
+    mesh = device_mesh() if mesh is None else mesh
+    if DIE_AXIS not in mesh.axis_names:
+        raise ValueError(f"mesh must have a {DIE_AXIS!r} axis; got axes {mesh.axis_names}")
+    n, size = int(keys.shape[0]), int(mesh.shape[DIE_AXIS])
+    if n % size:
+        raise ValueError(f"keys must hold a multiple of the {size} devices of the mesh; got {n}")
+    keys = shard_dies(keys, mesh)
+    dies = shard_dies(draw_dies(odometer, keys), mesh)
+    return monte_carlo(dies, jnp.asarray(u, float), dt, keys)
+
+
+# -- timing -------------------------------------------------------------------------------
+
+
+def _compiled_mc(dies, u, dt, keys):
+    """(a no-argument call of :func:`monte_carlo` compiled for these inputs, compile s).
+
+    Compiling ahead of time also fills ``monte_carlo``'s own cache, so a later call with
+    inputs of the same shapes and shardings (e.g. :func:`sharded_monte_carlo`) reuses it."""
+    t0 = time.perf_counter()
+    executable = monte_carlo.lower(dies, u, dt, keys).compile()
+    return (lambda: executable(dies, u, dt, keys)), time.perf_counter() - t0
+
+
+def _compiled(fn, *args):
+    """(executable, compile s): ``fn`` of arrays traced, lowered and compiled for ``args``."""
+    t0 = time.perf_counter()
+    executable = jax.jit(fn).lower(*args).compile()
+    return executable, time.perf_counter() - t0
+
+
+def time_calls(call, min_run_s=0.0):
+    """(first call s, mean s of the calls after it, repeats after the first, last result);
+    calls after the first are repeated until they add up to ``min_run_s``."""
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(call())
+    first = time.perf_counter() - t0
+    reps, total = 0, 0.0
+    while reps == 0 or total < min_run_s:
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(call())
+        total += time.perf_counter() - t0
+        reps += 1
+    return first, total / reps, reps, out
+
+
+def _measure(call, compile_s, instances, steps, min_run_s):
+    first, run_s, reps, out = time_calls(call, min_run_s)
+    point = {
+        "instances": instances,
+        "steps": steps,
+        "compile_s": compile_s,
+        "first_call_s": first,
+        "run_s": run_s,
+        "reps": reps,
+        "instance_steps_per_s": instances * steps / run_s,
+    }
+    return point, out
+
+
+def _point_inputs(odometer, die_keys, u, dt, points):
+    """Inputs of each (instances, steps) point: the first dies of one batch drawn once (so
+    every point sees the same dies), the first commands of one sequence."""
+    n_max = max(n for n, _ in points)
+    dies = draw_dies(odometer, die_keys[:n_max])
+    return {
+        (n, k): (jax.tree.map(lambda x, n=n: x[:n], dies), u[:, :k], dt, die_keys[:n])
+        for n, k in points
+    }
+
+
+def scaling(odometer, die_keys, u, dt, points, *, min_run_s=0.2, workers=2):
+    """Cost of :func:`monte_carlo` at each (instances, steps) of ``points``.
+
+    Args:
+        odometer: the nominal computer; the dies are ``odometer.mismatch(k)``.
+        die_keys: at least max(instances) keys (mismatch and noise of each die).
+        u: (1, K, 2) duty cycles, K >= max(steps); a point uses the first ``steps``.
+        dt: world s per command.
+        points: (instances, steps) pairs.
+        min_run_s: short calls are repeated until this much run time, s.
+        workers: executables compiled at once (threads; XLA compiles outside the GIL).
+
+    Returns:
+        {(instances, steps): {instances, steps, compile_s, first_call_s, run_s, reps,
+        instance_steps_per_s}} (s and 1/s);
+        every executable is compiled before any is timed, so runs see an idle machine.
+    """
+    return _measure_points(_build_points(odometer, die_keys, u, dt, points, workers), min_run_s)
+
+
+def _build_points(odometer, die_keys, u, dt, points, workers=2, pool=None):
+    inputs = _point_inputs(odometer, die_keys, u, dt, sorted(set(points)))
+    if pool is None:
+        with ThreadPoolExecutor(workers) as own:
+            jobs = {p: own.submit(_compiled_mc, *a) for p, a in inputs.items()}
+            return {p: job.result() for p, job in jobs.items()}
+    return {p: pool.submit(_compiled_mc, *a) for p, a in inputs.items()}
+
+
+def _measure_points(built, min_run_s):
+    built = {p: b.result() if hasattr(b, "result") else b for p, b in built.items()}
+    return {p: _measure(*built[p], *p, min_run_s)[0] for p in sorted(built)}
+
+
+def scipy_rate(odometer, u, dt):
+    """Instance-steps/s of :func:`simulate_scipy` (nominal die, no noise) over the sequences
+    of ``u`` (sequences, K, 2); the first sequence is also run once before, timed apart (it
+    compiles the vector field)."""
+    t0 = time.perf_counter()
+    simulate_scipy(odometer, u[0], dt)
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for seq in u:
+        simulate_scipy(odometer, seq, dt)
+    run_s = time.perf_counter() - t0
+    return {
+        "sequences": int(u.shape[0]),
+        "steps": int(u.shape[1]),
+        "first_call_s": first,
+        "run_s": run_s,
+        "instance_steps_per_s": int(u.shape[0]) * int(u.shape[1]) / run_s,
+    }
+
+
+def _build_grad(odometer, u, dt, pool):
+    """Futures of the compiled loss and its gradient (see :func:`grad_cost`), and the
+    parameters they take."""
+    ref = odometry_closed_form(u, dt=dt)
+    params, static = eqx.partition(odometer, eqx.is_array)
+
+    def loss(p):
+        return jnp.mean((eqx.combine(p, static).simulate(u, dt).pose - ref) ** 2)
+
+    return pool.submit(_compiled, loss, params), pool.submit(_compiled, jax.grad(loss), params)
+
+
+def _measure_grad(fwd_job, grad_job, odometer, steps, min_run_s):
+    params = eqx.partition(odometer, eqx.is_array)[0]
+    (fwd, fwd_compile), (grad, grad_compile) = fwd_job.result(), grad_job.result()
+    _, t_fwd, fwd_reps, _ = time_calls(lambda: fwd(params), min_run_s)
+    _, t_grad, grad_reps, _ = time_calls(lambda: grad(params), min_run_s)
+    return {
+        "steps": steps,
+        "forward_compile_s": fwd_compile,
+        "grad_compile_s": grad_compile,
+        "forward_s": t_fwd,
+        "grad_s": t_grad,
+        "reps": [fwd_reps, grad_reps],
+        "grad_over_forward": t_grad / t_fwd,
+    }
+
+
+def grad_cost(odometer, u, dt, *, min_run_s=0.2, workers=2):
+    """Forward and reverse-mode cost of one trajectory loss: the mean squared pose error of
+    the nominal, noiseless die against the closed form (4.2) over ``u`` (K, 2), and its
+    gradient with respect to every parameter of the computer. Times in s, compile apart."""
+    with ThreadPoolExecutor(workers) as pool:
+        jobs = _build_grad(odometer, u, dt, pool)
+        return _measure_grad(*jobs, odometer, int(u.shape[0]), min_run_s)
+
+
+# -- the sharded probe (a child process with forced host devices) -------------------------
+
+
+def sharded_probe(instances, steps, dt, seed, min_run_s=0.0, ready=None):
+    """The Monte Carlo on the first device and sharded over all devices of this process,
+    timed (compile apart) and compared; ``ready()``, if given, is called between compiling
+    and timing. Returns plain data (the child's JSON)."""
+    odometer = AnalogOdometer.thesis()
+    k_u, k_dies = jax.random.split(jax.random.key(seed))
+    u = random_commands(k_u, 1, steps)
+    keys = jax.random.split(k_dies, instances)
+    mesh = device_mesh()
+    # Drawn exactly as sharded_monte_carlo draws them, so its call below is a cache hit.
+    spread_keys = shard_dies(keys, mesh)
+    spread = (shard_dies(draw_dies(odometer, spread_keys), mesh), spread_keys)
+    one = jax.device_put(spread, jax.devices()[0])
+    with ThreadPoolExecutor(2) as pool:
+        jobs = [pool.submit(_compiled_mc, d, u, dt, k) for d, k in (one, spread)]
+        built = [j.result() for j in jobs]
+    if ready is not None:
+        ready()
+    (r_one, p_one), (r_all, p_all) = (_measure(*b, instances, steps, min_run_s) for b in built)
+    p_api = sharded_monte_carlo(odometer, u, dt, keys, mesh)
+    p_one = np.asarray(p_one)
+    diffs = [float(np.max(np.abs(np.asarray(p) - p_one))) for p in (p_all, p_api)]
+    return {
+        "devices_seen": len(jax.devices()),
+        "devices": [str(d) for d in jax.devices()],
+        "output_devices": len(p_all.sharding.device_set),
+        "api_output_devices": len(p_api.sharding.device_set),
+        "instances": instances,
+        "steps": steps,
+        "one_device": r_one,
+        "all_devices": r_all,
+        "speedup": r_one["run_s"] / r_all["run_s"],
+        "max_abs_diff": max(diffs),
+        "identical": bool(max(diffs) == 0.0),
+    }
+
+
+class ShardedProbe:
+    """:func:`sharded_probe` in a fresh interpreter that sees ``devices`` forced host devices
+    (``XLA_FLAGS=--xla_force_host_platform_device_count``, set before JAX starts).
+
+    With ``handshake=True`` the child compiles, says so, and waits for :meth:`result` before
+    timing, so its compiling can overlap other work while its timing runs alone."""
+
+    def __init__(self, instances, steps, dt, seed, *, devices=2, min_run_s=0.0, handshake=False):
+        if devices < 1 or instances % devices:
+            raise ValueError(
+                f"instances must be a multiple of devices >= 1; got {instances} and {devices}"
+            )
+        flags = os.environ.get("XLA_FLAGS", "")
+        root = str(Path(__file__).resolve().parents[1])
+        self.env = {
+            **os.environ,
+            "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count={devices}".strip(),
+            "JAX_PLATFORMS": "cpu",
+            "PYTHONPATH": os.pathsep.join(filter(None, (root, os.environ.get("PYTHONPATH")))),
+        }
+        spec = dict(instances=instances, steps=steps, dt=dt, seed=seed, min_run_s=min_run_s)
+        self.handshake = handshake
+        self._ready = not handshake
+        self._stderr = tempfile.TemporaryFile(mode="w+")  # a pipe could fill and block it
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "benches.throughput", PROBE_FLAG, json.dumps(spec)]
+            + (["--handshake"] if handshake else []),
+            env=self.env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            text=True,
+        )
+
+    def _fail(self):
+        self.proc.kill()
+        self.proc.wait()
+        self._stderr.seek(0)
+        tail = self._stderr.read()[-3000:]
+        raise RuntimeError(f"sharded probe failed ({self.proc.returncode}):\n{tail}")
+
+    def wait_ready(self):
+        """Block until the child has compiled (at once without handshake)."""
+        if not self._ready:
+            if self.proc.stdout.readline().strip() != READY:
+                self._fail()
+            self._ready = True
+
+    def result(self, timeout_s=600):
+        """Let the child time and return its data."""
+        self.wait_ready()
+        try:
+            out, _ = self.proc.communicate("go\n" if self.handshake else None, timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self._fail()
+        lines = out.strip().splitlines()
+        if self.proc.returncode != 0 or not lines:
+            self._fail()
+        data = json.loads(lines[-1])
+        data["xla_flags"] = self.env["XLA_FLAGS"]
+        return data
+
+
+def run_sharded_probe(instances, steps, dt, seed, *, devices=2, min_run_s=0.0):
+    """:class:`ShardedProbe` start to end: the child's data (devices seen, rates, diff)."""
+    return ShardedProbe(instances, steps, dt, seed, devices=devices, min_run_s=min_run_s).result()
+
+
+# -- the bench ----------------------------------------------------------------------------
+
+
+def _cpu_s():
+    """(this process, its finished children) user + system CPU s so far."""
+    return tuple(
+        r.ru_utime + r.ru_stime
+        for r in (
+            resource.getrusage(resource.RUSAGE_SELF),
+            resource.getrusage(resource.RUSAGE_CHILDREN),
+        )
+    )
+
+
+def run(config: Config) -> BenchOutput:
+    load_before, cpu_before = os.getloadavg()[0], _cpu_s()
+    probe = (
+        ShardedProbe(
+            config.shard_instances,
+            config.shard_steps,
+            config.dt,
+            config.seed,
+            devices=config.shard_devices,
+            min_run_s=config.min_run_s,
+            handshake=True,  # it compiles while this process compiles, then times alone
+        )
+        if config.shard_devices
+        else None
+    )
+    key = jax.random.key(config.seed)
+    k_u, k_dies, k_scipy, k_grad = jax.random.split(key, 4)
+    odometer = AnalogOdometer.thesis()
+    points = config.points()
+    die_keys = jax.random.split(k_dies, max(n for n, _ in points))
+    u = random_commands(k_u, 1, max(k for _, k in points))
+    u_grad = random_commands(k_grad, 1, config.grad_steps)[0]
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(config.compile_workers) as pool:
+        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool)
+        grad_jobs = _build_grad(odometer, u_grad, config.dt, pool)
+        for job in [*built.values(), *grad_jobs]:
+            job.result()
+    compile_phase_s = time.perf_counter() - t0
+    if probe is not None:
+        probe.wait_ready()
+    measured = _measure_points(built, config.min_run_s)
+    data = {
+        "by_instances": {str(n): measured[(n, config.steps_for(n))] for n in config.instances},
+        "by_steps": {str(k): measured[(config.steps_instances, k)] for k in config.steps},
+        "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.min_run_s),
+        # Compiles run side by side (and beside the probe child's), so one compile's wall s
+        # is longer than it would be alone; the phase is what a user waits for.
+        "compile_phase_s": compile_phase_s,
+        "compile_workers": config.compile_workers,
+    }
+    u_scipy = random_commands(k_scipy, config.scipy_sequences, config.instance_steps)
+    data["scipy"] = scipy_rate(odometer, u_scipy, config.dt)
+    best = max(v["instance_steps_per_s"] for v in data["by_instances"].values())
+    data["instance_steps_per_s"] = best
+    data["scipy_instance_steps_per_s"] = data["scipy"]["instance_steps_per_s"]
+    data["ratio_vs_scipy"] = best / data["scipy_instance_steps_per_s"]
+    data["grad_over_forward"] = data["grad"]["grad_over_forward"]
+    data["sharded"] = None if probe is None else probe.result()
+    data["substeps_per_step"] = odometer.n_substeps
+    data["devices"] = [str(d) for d in jax.devices()]
+    data["cpu_count"] = os.cpu_count()
+    # Wall times on a shared machine are only as good as its load; CPU time tells them apart.
+    data["load_average_1min"] = [load_before, os.getloadavg()[0]]
+    cpu_self, cpu_probe = np.subtract(_cpu_s(), cpu_before).tolist()
+    data["cpu_s"] = {"self": cpu_self, "probe": cpu_probe}
+    return BenchOutput(data=data, tables=_tables(data), figures={"cost": lambda p: _plot(p, data)})
+
+
+def _sweep_table(title, rows, scipy):
+    return Table(
+        title,
+        [
+            "instances",
+            "steps",
+            "compile wall (s)",
+            "compile CPU (s)",
+            "run (s)",
+            "instance-steps/s",
+            "x scipy",
+        ],
+        [
+            [
+                r["instances"],
+                r["steps"],
+                r["compile_s"],
+                r["first_call_s"],
+                r["run_s"],
+                r["instance_steps_per_s"],
+                r["instance_steps_per_s"] / scipy,
+            ]
+            for r in rows
+        ],
+    )
+
+
+def _tables(d):
+    scipy, g, s = d["scipy_instance_steps_per_s"], d["grad"], d["scipy"]
+    tables = [
+        _sweep_table(
+            "Monte Carlo cost vs instances (mismatched dies, noise on; "
+            f"a step is {d['substeps_per_step']} substeps)",
+            d["by_instances"].values(),
+            scipy,
+        ),
+        _sweep_table("Monte Carlo cost vs steps", d["by_steps"].values(), scipy),
+        Table(
+            "JAX against scipy, gradient against forward",
+            ["quantity", "value"],
+            [
+                ["instance-steps/s, JAX (best of the instance sweep)", d["instance_steps_per_s"]],
+                [f"instance-steps/s, scipy solve_ivp ({s['sequences']} x {s['steps']})", scipy],
+                ["ratio JAX / scipy", d["ratio_vs_scipy"]],
+                [f"forward s (one die, {g['steps']} steps)", g["forward_s"]],
+                ["gradient s (every parameter)", g["grad_s"]],
+                ["gradient / forward", g["grad_over_forward"]],
+                ["compile s, forward", g["forward_compile_s"]],
+                ["compile s, gradient", g["grad_compile_s"]],
+                [f"compile phase s ({d['compile_workers']} at once, wall)", d["compile_phase_s"]],
+            ],
+        ),
+    ]
+    sh = d["sharded"]
+    if sh is not None:
+        tables.append(
+            Table(
+                f"Sharded Monte Carlo, {sh['instances']} dies x {sh['steps']} steps "
+                "(forced host devices)",
+                [
+                    "devices seen",
+                    "1 device (inst-steps/s)",
+                    "all devices",
+                    "speed-up",
+                    "max |diff|",
+                ],
+                [
+                    [
+                        sh["devices_seen"],
+                        sh["one_device"]["instance_steps_per_s"],
+                        sh["all_devices"]["instance_steps_per_s"],
+                        sh["speedup"],
+                        sh["max_abs_diff"],
+                    ]
+                ],
+            )
+        )
+    return tables
+
+
+def _plot(path, d):
+    from matplotlib import pyplot as plt
+
+    scipy = d["scipy_instance_steps_per_s"]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    sweeps = (("by_instances", "instances", "instances (dies)"), ("by_steps", "steps", "steps"))
+    for ax, (name, xkey, label) in zip(axes, sweeps, strict=True):
+        rows = list(d[name].values())
+        x = np.array([r[xkey] for r in rows], float)
+        work = np.array([r["instances"] * r["steps"] for r in rows], float)
+        ax.loglog(x, [r["run_s"] for r in rows], "o-", label="JAX, compiled run")
+        ax.loglog(x, [r["compile_s"] for r in rows], "s--", label="JAX, compile")
+        ax.loglog(x, work / scipy, "k:", label="scipy solve_ivp (its measured rate)")
+        ax.set_xlabel(label)
+        ax.set_ylabel("s")
+        ax.legend(fontsize=8)
+    axes[0].set_title("cost vs instances (steps cut where the point's work is capped)", fontsize=9)
+    axes[1].set_title(
+        f"cost vs steps, {d['by_steps'][next(iter(d['by_steps']))]['instances']} dies", fontsize=9
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def _main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m benches.throughput")
+    parser.add_argument(PROBE_FLAG, dest="probe", metavar="SPEC_JSON", required=True)
+    parser.add_argument("--handshake", action="store_true", help="wait for 'go' before timing")
+    args = parser.parse_args(argv)
+
+    def ready():
+        print(READY, flush=True)
+        sys.stdin.readline()
+
+    data = sharded_probe(**json.loads(args.probe), ready=ready if args.handshake else None)
+    print(json.dumps(data), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())

@@ -1,0 +1,137 @@
+"""The throughput bench: its Monte Carlo against per-die runs, the sharded run against the
+unsharded one (one device here, two forced host devices in a child), and its tiny run's
+numbers against direct computation from the same data. Timings are never asserted."""
+
+import equinox as eqx
+import jax
+import numpy as np
+import pytest
+from conftest import assert_close
+from jax.sharding import Mesh
+
+from benches import throughput as bench
+from benches._report import write_outputs
+from system import AnalogOdometer
+
+DT = 0.5  # world s per command
+
+
+@pytest.fixture(scope="module")
+def odometer():
+    return AnalogOdometer.thesis()
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    # Runs first in the module: its (2 dies, 2 steps) executable is then cached for the
+    # Monte Carlo tests below, which use the same shapes.
+    return bench.run(bench.Config.tiny())
+
+
+@pytest.fixture(scope="module")
+def batch(odometer, tiny):
+    keys = jax.random.split(jax.random.key(3), 2)
+    u = bench.random_commands(jax.random.key(4), 1, 2)
+    return keys, u, bench.draw_dies(odometer, keys)
+
+
+def test_tiny_run_has_the_documented_keys(tiny, tmp_path):
+    d = tiny.data
+    for key in (
+        "by_instances",
+        "by_steps",
+        "grad",
+        "compile_phase_s",
+        "compile_workers",
+        "scipy",
+        "instance_steps_per_s",
+        "scipy_instance_steps_per_s",
+        "ratio_vs_scipy",
+        "grad_over_forward",
+        "sharded",
+        "substeps_per_step",
+        "devices",
+        "cpu_count",
+        "load_average_1min",
+        "cpu_s",
+    ):
+        assert key in d, key
+    assert list(d["by_instances"]) == ["1", "2"] and list(d["by_steps"]) == ["2"]
+    point_keys = {"instances", "steps", "compile_s", "first_call_s", "run_s", "reps"}
+    for p in [*d["by_instances"].values(), *d["by_steps"].values()]:
+        assert point_keys | {"instance_steps_per_s"} == set(p)
+    assert d["sharded"] is None  # the tiny config leaves the child process out
+    assert d["substeps_per_step"] == AnalogOdometer.thesis().n_substeps
+    names = [p.name for p in write_outputs("throughput", tiny, tmp_path)]
+    assert names == ["throughput.json", "throughput.md", "throughput_cost.png"]
+
+
+def test_tiny_run_rates_follow_from_its_own_timings(tiny):
+    # Every derived number is arithmetic on the recorded times: equal to rounding.
+    d = tiny.data
+    for p in [*d["by_instances"].values(), *d["by_steps"].values()]:
+        assert_close(p["instance_steps_per_s"], p["instances"] * p["steps"] / p["run_s"])
+    # The steps sweep at 1 die and 2 steps is the instance sweep's point, measured once.
+    assert d["by_steps"]["2"] == d["by_instances"]["1"]
+    best = max(p["instance_steps_per_s"] for p in d["by_instances"].values())
+    assert d["instance_steps_per_s"] == best
+    s = d["scipy"]
+    assert_close(d["scipy_instance_steps_per_s"], s["sequences"] * s["steps"] / s["run_s"])
+    assert_close(d["ratio_vs_scipy"], best / d["scipy_instance_steps_per_s"])
+    g = d["grad"]
+    assert_close(d["grad_over_forward"], g["grad_s"] / g["forward_s"])
+    table = tiny.tables[0].rows
+    assert [r[0] for r in table] == [1, 2]
+    assert_close(
+        table[1][6], d["by_instances"]["2"]["instance_steps_per_s"] / s["instance_steps_per_s"]
+    )
+
+
+def test_configs_cap_the_work_of_big_batches():
+    full = bench.Config.full()
+    assert full.steps_for(10_000) == 2 and full.steps_for(1000) == 10
+    assert (10_000, 2) in full.points() and (10, 1000) in full.points()
+    assert len(full.points()) == len(set(full.points())) == 7  # (10, 10) is in both sweeps
+    assert full.shard_instances % full.shard_devices == 0
+    assert bench.Config.quick().shard_devices == 0  # quick leaves the child process out
+
+
+def test_monte_carlo_is_each_die_run_alone(batch):
+    keys, u, dies = batch
+    poses = bench.monte_carlo(dies, u, DT, keys)
+    assert poses.shape == (2, 1, 3, 3)
+    alone = eqx.filter_jit(lambda d, k: d.simulate(u[0], DT, key=jax.random.fold_in(k, 0)).pose)
+    for i in range(2):
+        die = jax.tree.map(lambda x, i=i: x[i], dies)
+        # Batched and single graphs compile to different kernels: rounding only (m, rad).
+        assert_close(poses[i, 0], alone(die, keys[i]), rtol=0, atol=1e-12)
+    # Noise and mismatch are on: the two dies differ from each other.
+    assert float(np.max(np.abs(poses[0] - poses[1]))) > 1e-9
+
+
+def test_sharded_run_equals_unsharded_on_one_device(odometer, batch):
+    keys, u, dies = batch
+    mesh = bench.device_mesh()
+    sharded = bench.sharded_monte_carlo(odometer, u, DT, keys, mesh)
+    # The same per-die arithmetic on one device: equal to rounding (expected bit for bit).
+    assert_close(sharded, bench.monte_carlo(dies, u, DT, keys), rtol=0, atol=1e-12)
+    assert sharded.sharding.device_set == set(jax.devices())
+
+
+def test_sharding_rejects_a_mesh_without_the_die_axis(odometer, batch):
+    keys, u, _ = batch
+    with pytest.raises(ValueError, match="'dies' axis"):
+        bench.sharded_monte_carlo(odometer, u, DT, keys, Mesh(np.array(jax.devices()), ("x",)))
+    with pytest.raises(ValueError, match="multiple of devices"):
+        bench.ShardedProbe(3, 2, DT, 0, devices=2)
+
+
+@pytest.mark.slow  # a fresh interpreter that compiles the Monte Carlo twice: ~20-40 s
+def test_two_forced_host_devices_give_the_unsharded_poses():
+    d = bench.run_sharded_probe(4, 2, DT, 0, devices=2)
+    assert d["devices_seen"] == 2 and d["output_devices"] == d["api_output_devices"] == 2
+    # Each die's arithmetic is the same on either device: equal to rounding (m, rad).
+    assert d["max_abs_diff"] <= 1e-12
+    for r in (d["one_device"], d["all_devices"]):
+        assert_close(r["instance_steps_per_s"], 4 * 2 / r["run_s"])
+    assert_close(d["speedup"], d["one_device"]["run_s"] / d["all_devices"]["run_s"])
