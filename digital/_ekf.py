@@ -601,56 +601,45 @@ class FixedPointEKF(eqx.Module):
                 post, nu, s_, near = branch(
                     take, measure, idle, prior, z_fx, names=("measure", "idle")
                 )
-            xp, pp = self.decode(prior)
-            xq, pq = self.decode(post)
-            did = take & ~near
-            # S: the MCU's own where it updated, else the prior's predicted S (R on beacon)
-            s_out = jnp.where(
-                did, s_.value * self.lam**2, _predicted_s(xp, pp, self.beacon, r_float)
-            )
-            flagged = post.x.overflowed | post.y.overflowed | post.theta.overflowed
-            flagged = flagged | jnp.any(post.p.overflowed)
-            eigs = jnp.stack([jnp.linalg.eigvalsh(pp)[0], jnp.linalg.eigvalsh(pq)[0]])
-            out = {
-                "x": xq,
-                "p": pq,
-                "nu": jnp.where(did, nu.value, 0.0),
-                "s": s_out,
-                "did": did,
-                "skipped": measured_k & ~finite_k,
-                "near": take & near,
-                "eig": jnp.min(eigs),
-                "events": tally.total(),
-                "flagged": flagged,
-                "bad_diag": _bad_diagonals(prior.p) + _bad_diagonals(post.p),
-                "not_pd": jnp.sum(eigs <= 0, dtype=jnp.int64),
-            }
-            return post, out
+            return post, (prior, post, nu.value, s_.value, near, tally.total())
 
-        _, o = jax.lax.scan(command, state0, (u_fx, z, measured, finite))
+        _, (priors, posts, nu, s_, near, events) = jax.lax.scan(
+            command, state0, (u_fx, z, measured, finite)
+        )
+        # decoding and diagnostics, vectorised over the commands (not the MCU's work)
+        xp, pp = jax.vmap(self.decode)(priors)
+        xq, pq = jax.vmap(self.decode)(posts)
         x0, p0 = self.decode(state0)
-        eig0 = jnp.linalg.eigvalsh(p0)[0]
-        events = o["events"].at[0].add(start.total())
-        flag0 = state0.x.overflowed | state0.y.overflowed | state0.theta.overflowed
-        flag0 = flag0 | jnp.any(state0.p.overflowed)
+        take = measured & finite
+        did = take & ~near
+        # S: the MCU's own where it updated, else the prior's predicted S (R on the beacon)
+        s_pred = jax.vmap(lambda x, p: _predicted_s(x, p, self.beacon, r_float))(xp, pp)
+        eigs = jnp.linalg.eigvalsh(jnp.concatenate([p0[None], pp, pq]))[:, 0]
+        events = events.at[0].add(start.total())
+
+        def flagged(st):
+            out = st.x.overflowed | st.y.overflowed | st.theta.overflowed
+            return out | jnp.any(st.p.overflowed, axis=-1)
+
         ekf = EKFResult(
-            x=jnp.concatenate([x0[None], o["x"]]),
-            p=jnp.concatenate([p0[None], o["p"]]),
-            innovation=o["nu"],
-            innovation_var=o["s"],
-            updated=o["did"],
-            skipped=jnp.sum(o["skipped"], dtype=jnp.int64),
-            near_beacon=jnp.sum(o["near"], dtype=jnp.int64),
-            min_eig=jnp.minimum(jnp.min(o["eig"]), eig0),
+            x=jnp.concatenate([x0[None], xq]),
+            p=jnp.concatenate([p0[None], pq]),
+            innovation=jnp.where(did, nu, 0.0),
+            innovation_var=jnp.where(did, s_ * self.lam**2, s_pred),
+            updated=did,
+            skipped=jnp.sum(measured & ~finite, dtype=jnp.int64),
+            near_beacon=jnp.sum(take & near, dtype=jnp.int64),
+            min_eig=jnp.min(eigs),
             max_asymmetry=jnp.zeros(()),  # six stored entries: symmetric by construction
         )
+        diag = jnp.concatenate([state0.p.raw[None], priors.p.raw, posts.p.raw])[:, [0, 3, 5]]
         return FixedEKFResult(
             ekf=ekf,
             overflows=events,
             overflow_total=jnp.sum(events),
-            flagged=jnp.concatenate([flag0[None], o["flagged"]]),
-            nonpositive_diag=jnp.sum(o["bad_diag"]) + _bad_diagonals(state0.p),
-            not_pd=jnp.sum(o["not_pd"]) + (eig0 <= 0).astype(jnp.int64),
+            flagged=jnp.concatenate([flagged(state0)[None], flagged(posts)]),
+            nonpositive_diag=jnp.sum(jnp.any(diag <= 0, axis=-1), dtype=jnp.int64),
+            not_pd=jnp.sum(eigs <= 0, dtype=jnp.int64),
         )
 
     # -- cost ---------------------------------------------------------------------------
@@ -717,11 +706,6 @@ def _noise_factor(c, sigma_motor, dt):
     l10 = m[1, 0] / l00 if l00 > 0 else 0.0
     l11 = math.sqrt(max(m[1, 1] - l10**2, 0.0))
     return np.array([[l00, 0.0], [l10, l11]])
-
-
-def _bad_diagonals(p):
-    """1 if a stored P~ has a diagonal word <= 0 (not positive definite), else 0."""
-    return jnp.any(p.raw[jnp.array([0, 3, 5])] <= 0).astype(jnp.int64)
 
 
 def _raw_flag(a):
