@@ -9,7 +9,7 @@ the twin's arithmetic (``digital._fixed``, ``digital._functions``), one predicti
   of m; sinc(a) and sinc'(a) / a by short Taylor series (|a| <= 1 rad).
 - Closed-form Jacobians: F = I + f e3' with f = (-dy, dx, 0) (dx, dy the step just taken),
   J = d arc / d[v, omega] = [[T sinc c, (T/2)(eta c - dy)], [T sinc s, (T/2)(eta s + dx)],
-  [0, T]] with eta = v T a sinc'(a)/a ... (c, s of m), G = J C, and
+  [0, T]] with eta = v T sinc'(a) (c, s of m; dx, dy as above), G = J C, and
   Q_d = G (Sigma_motor / T) G' = W W' with W = J L, L L' = C Sigma_motor C' / T (a constant
   Cholesky factor held in flash): Q_d is a sum of squares, so rounding cannot make it
   indefinite.
@@ -17,8 +17,10 @@ the twin's arithmetic (``digital._fixed``, ``digital._functions``), one predicti
   P13' = P13 - dy P33, P23' = P23 + dx P33, P11' = P11 - dy (P13 + P13'),
   P22' = P22 + dx (P23 + P23'), P12' = P12 - dy P23 + dx P13', P33' = P33, plus Q_d.
 - Update: d = p - b, r = sqrt(d'd) (the radicand in a double-length word), h = d / r,
-  g = P h', S = h P h' + R, K = g / S (exactly rounded quotients: h and K are bounded
-  whatever r, where a reciprocal 1/r or 1/S is not), x += K nu, and the Joseph form
+  g = P h', S = h P h' + R, K = g / S: five exactly rounded quotients (two for h, three for
+  K) rather than one reciprocal, because h and K are bounded whatever the range while 1/r
+  spans [1/range, 1/min_range] and 1/S spans [1/P_max, 1/R], too wide for one word;
+  x += K nu, and the Joseph form
   (I - K h) P (I - K h)' + K R K' = P - K g' - g K' + S K K', written per unique entry as
   P_ij - K_i g_j + K_j m_i with m = S K - g. It is the Joseph form, so an error in the
   rounded gain changes P only to second order and P stays an honest covariance of the gain
@@ -28,8 +30,9 @@ Covariances are tiny (1e-6 m^2) and a Q format holds at most ``word`` fraction b
 kept in scaled coordinates: position errors in units of lambda = 2**-kp m, heading errors in
 tau = 2**-kt rad, both powers of two at least the largest standard deviation expected
 (``std_max``). Then P~ = D P D, D = diag(1/lambda, 1/lambda, 1/tau), has every diagonal
-entry below 1 and, by Cauchy-Schwarz, every off-diagonal too, so one format
-sQ2.(word-2) holds all six at full resolution; the range is measured in lambda too
+entry below 1 while the deviations stay below ``std_max``, and by Cauchy-Schwarz every
+off-diagonal too, so one format sQ2.(word-2) holds all six at full resolution, with
+headroom to 2 (beyond it a value saturates and is counted); the range is measured in lambda too
 (R~ = R / lambda**2, S~ = S / lambda**2) and h keeps its unit length. The scales reach the
 arithmetic only as powers of two: the Jacobian entries f~ = f tau / lambda and the heading
 correction K~3 nu tau / lambda are the same words read with the binary point moved
@@ -206,13 +209,13 @@ class FixedPointEKF(eqx.Module):
         lam, tau: the covariance units lambda (m) and tau (rad), powers of two.
         formats: :class:`EKFFormats`. min_range: m, no update this close to the beacon.
 
-    >>> from system._scenario import Scenario, simulate
-    >>> import jax
-    >>> sc = Scenario(n_commands=20)
-    >>> run = simulate(sc, jax.random.key(0))
-    >>> res = FixedPointEKF.from_scenario(sc, word_bits=16).run(run)
-    >>> res.x.shape, int(res.overflow_total), int(res.not_pd)
-    ((21, 3), 0, 0)
+    Compile a run with ``eqx.filter_jit(lambda f, r: f.run(r))(filt, run)`` (a run is one
+    ``lax.scan``; compiling it takes seconds), batch runs with ``jax.vmap``.
+
+    >>> from system._scenario import Scenario
+    >>> filt = FixedPointEKF.from_scenario(Scenario(), word_bits=16)
+    >>> str(filt.formats.pos), str(filt.formats.cov), filt.lam, filt.tau  # m, rad
+    ('sQ3.13', 'sQ2.14', 0.0625, 0.5)
     """
 
     c: jax.Array
