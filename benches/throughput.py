@@ -394,8 +394,14 @@ class ShardedProbe:
             text=True,
         )
 
+    def close(self):
+        """Stop the child (if it still runs) and wait for it."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait()
+
     def _fail(self):
-        self.proc.kill()
+        self.close()
         self.proc.wait()
         self._stderr.seek(0)
         tail = self._stderr.read()[-3000:]
@@ -457,6 +463,23 @@ def run(config: Config) -> BenchOutput:
         if config.shard_devices
         else None
     )
+    try:
+        data, odometer = _run(config, probe)
+    except BaseException:
+        if probe is not None:
+            probe.close()
+        raise
+    data["substeps_per_step"] = odometer.n_substeps
+    data["devices"] = [str(d) for d in jax.devices()]
+    data["cpu_count"] = os.cpu_count()
+    # Wall times on a shared machine are only as good as its load; CPU time tells them apart.
+    data["load_average_1min"] = [load_before, os.getloadavg()[0]]
+    cpu_self, cpu_probe = np.subtract(_cpu_s(), cpu_before).tolist()
+    data["cpu_s"] = {"self": cpu_self, "probe": cpu_probe}
+    return BenchOutput(data=data, tables=_tables(data), figures={"cost": lambda p: _plot(p, data)})
+
+
+def _run(config, probe):
     key = jax.random.key(config.seed)
     k_u, k_dies, k_scipy, k_grad = jax.random.split(key, 4)
     odometer = AnalogOdometer.thesis()
@@ -491,14 +514,7 @@ def run(config: Config) -> BenchOutput:
     data["ratio_vs_scipy"] = best / data["scipy_instance_steps_per_s"]
     data["grad_over_forward"] = data["grad"]["grad_over_forward"]
     data["sharded"] = None if probe is None else probe.result()
-    data["substeps_per_step"] = odometer.n_substeps
-    data["devices"] = [str(d) for d in jax.devices()]
-    data["cpu_count"] = os.cpu_count()
-    # Wall times on a shared machine are only as good as its load; CPU time tells them apart.
-    data["load_average_1min"] = [load_before, os.getloadavg()[0]]
-    cpu_self, cpu_probe = np.subtract(_cpu_s(), cpu_before).tolist()
-    data["cpu_s"] = {"self": cpu_self, "probe": cpu_probe}
-    return BenchOutput(data=data, tables=_tables(data), figures={"cost": lambda p: _plot(p, data)})
+    return data, odometer
 
 
 def _sweep_table(title, rows, scipy):
@@ -507,8 +523,8 @@ def _sweep_table(title, rows, scipy):
         [
             "instances",
             "steps",
-            "compile wall (s)",
-            "compile CPU (s)",
+            "compile (s)",
+            "first call (s)",
             "run (s)",
             "instance-steps/s",
             "x scipy",
@@ -585,22 +601,24 @@ def _plot(path, d):
     from matplotlib import pyplot as plt
 
     scipy = d["scipy_instance_steps_per_s"]
+    by_n, by_k = list(d["by_instances"].values()), list(d["by_steps"].values())
+    k_ref = max(r["steps"] for r in by_n)  # big batches ran fewer steps: scale them to k_ref
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    sweeps = (("by_instances", "instances", "instances (dies)"), ("by_steps", "steps", "steps"))
-    for ax, (name, xkey, label) in zip(axes, sweeps, strict=True):
-        rows = list(d[name].values())
+    panels = (
+        (axes[0], by_n, "instances", "instances (dies)", [k_ref / r["steps"] for r in by_n]),
+        (axes[1], by_k, "steps", "steps (commands)", [1.0] * len(by_k)),
+    )
+    for ax, rows, xkey, label, scale in panels:
         x = np.array([r[xkey] for r in rows], float)
-        work = np.array([r["instances"] * r["steps"] for r in rows], float)
-        ax.loglog(x, [r["run_s"] for r in rows], "o-", label="JAX, compiled run")
-        ax.loglog(x, [r["compile_s"] for r in rows], "s--", label="JAX, compile")
-        ax.loglog(x, work / scipy, "k:", label="scipy solve_ivp (its measured rate)")
+        work = np.array([r["instances"] * r["steps"] for r in rows], float) * scale
+        ax.loglog(x, np.array([r["run_s"] for r in rows]) * scale, "o-", label="JAX, compiled run")
+        ax.loglog(x, work / scipy, "k:", label="scipy solve_ivp, at its measured rate")
+        ax.loglog(x, [r["compile_s"] for r in rows], "s--", label="JAX, compile (once per shape)")
         ax.set_xlabel(label)
         ax.set_ylabel("s")
         ax.legend(fontsize=8)
-    axes[0].set_title("cost vs instances (steps cut where the point's work is capped)", fontsize=9)
-    axes[1].set_title(
-        f"cost vs steps, {d['by_steps'][next(iter(d['by_steps']))]['instances']} dies", fontsize=9
-    )
+    axes[0].set_title(f"cost of {k_ref} steps vs instances (fewer steps run, scaled)", fontsize=9)
+    axes[1].set_title(f"cost vs steps, {by_k[0]['instances']} dies", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
