@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import analog
 import digital
 from analog._block import field_array
 from analog._checks import check_positive_finite, concrete
@@ -85,6 +86,13 @@ class AnalogEKF(eqx.Module):
         adc_bits: static; converter width (``None``: ideal converters).
         min_range: static; no update with the estimate closer than this to the beacon, m.
         digital_preset: static; a :func:`digital.energy_presets` name pricing the update.
+
+    >>> from system._scenario import Scenario
+    >>> filt = AnalogEKF.from_scenario(Scenario())
+    >>> int(filt.bias_currents().size), round(float(jnp.sum(filt.bias_currents())) * 1e6, 3)
+    (53, 5.14)
+    >>> round(float(filt.energy_per_command()) * 1e12, 1)  # pJ: 5 V, 5.14 uA, 5 us
+    128.5
     """
 
     odometer: AnalogOdometer
@@ -181,19 +189,44 @@ class AnalogEKF(eqx.Module):
             (self.odometer.mismatch(k_odo, process), self.covariance.mismatch(k_cov, process)),
         )
 
-    def trim(self):
-        """Per-die offset calibration: every multiplier's output offset at zero input
-        cancelled (odometer and covariance computer) and the transconductors' references
-        moved to their zero-output points."""
+    def trim(self, nominal=None):
+        """A die after a per-chip calibration, each step one measurement a designer would do:
+
+        - covariance computer: every multiplier's output offset at zero input cancelled,
+          each transconductor's reference moved to its zero-output point;
+        - odometer, with ``nominal`` (the design this die was drawn from): the motor map's
+          mirror ratios re-set so that the converters' gains give the nominal C (the
+          robot's motor calibration, thesis ch. 4, measures it anyway), each shaper's tails
+          re-set by least squares (:func:`analog.trim_tail_currents`), each multiplier's
+          output offset cancelled, and then each rate chain's gain (shaper into
+          multiplier) set to the nominal one at one point (cos at theta = 0, sin at
+          pi / 2, half-range v current) through the multiplier's i_x.
+
+        Pure JAX: ``vmap`` over dies (``nominal`` unbatched).
+        """
         out = eqx.tree_at(lambda f: f.covariance, self, self.covariance.trim())
-        for name in ("mult_x", "mult_y"):
-            m = getattr(out.odometer, name)
-            out = eqx.tree_at(
-                lambda f, n=name: getattr(f.odometer, n).i_offset_out,
-                out,
-                m.i_offset_out - m(0.0, 0.0),
-            )
-        return out
+        if nominal is None:
+            return out
+        o, n = out.odometer, nominal.odometer
+        gains = jnp.stack([c(1.0) - c(0.0) for c in (o.converter_left, o.converter_right)])
+        nominal_gains = jnp.stack([c(1.0) - c(0.0) for c in (n.converter_left, n.converter_right)])
+        for name in ("motor_map_v", "motor_map_omega"):
+            ratio = getattr(n, name).ratio * nominal_gains / gains
+            o = eqx.tree_at(lambda d, k=name: getattr(d, k).ratio, o, ratio)
+        o = eqx.tree_at(
+            lambda d: (d.sine, d.cosine),
+            o,
+            (analog.trim_tail_currents(o.sine), analog.trim_tail_currents(o.cosine)),
+        )
+        for name, shaper, theta in (("mult_x", "cosine", 0.0), ("mult_y", "sine", jnp.pi / 2)):
+            m = getattr(o, name)
+            m = m.replace(i_offset_out=m.i_offset_out - m(0.0, 0.0))
+            i_v = 0.5 * getattr(n, name).i_y
+            want = getattr(n, name)(getattr(n, shaper).of_angle(theta), i_v)
+            got = m(getattr(o, shaper).of_angle(theta), i_v)
+            m = m.replace(i_x=m.i_x * got / want)  # the output scales as 1 / i_x
+            o = eqx.tree_at(lambda d, k=name: getattr(d, k), o, m)
+        return eqx.tree_at(lambda f: f.odometer, out, o)
 
     # -- energy ---------------------------------------------------------------------------
 

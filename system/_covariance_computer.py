@@ -90,6 +90,14 @@ class CovarianceComputer(eqx.Module):
         v_zero: node voltage at P_ij = 0, V (6,).
         volts_per_unit: a_ij, V per unit of P_ij (6,).
         p_full_scale: the design full scale of each entry (6,); the converters' ranges.
+
+    >>> import numpy as np
+    >>> from system import AnalogOdometer
+    >>> cov = CovarianceComputer.design(AnalogOdometer.thesis(), np.eye(2) * 1e-5, 5e-3, 0.1)
+    >>> [round(float(a), 3) for a in cov.volts_per_unit]  # V per m^2, m rad, rad^2
+    [400.0, 400.0, 4.472, 400.0, 4.472, 1.0]
+    >>> round(float(cov.entries(cov.voltages(jnp.full(6, 1e-3)))[0]), 9)
+    0.001
     """
 
     fanout: ScaledSum
@@ -130,6 +138,7 @@ class CovarianceComputer(eqx.Module):
         i_gm=80e-9,
         c_tt=1e-12,
         device_m=DEVICE_M,
+        q_scale=1.0,
     ):
         """Size the computer for an odometer and M = C Sigma_motor C'.
 
@@ -142,7 +151,11 @@ class CovarianceComputer(eqx.Module):
             i_gm: tail current of each transconductor pair, A.
             c_tt: the tt node's capacitance, F (it sets i_q33).
             device_m: W = L of the mirrors, pairs and multipliers, m.
+            q_scale: Q is built as ``q_scale`` B M B' (> 1 covers model error the motor
+                noise does not: a die's residual odometer error).
         """
+        if not (np.isfinite(q_scale) and q_scale > 0):
+            raise ValueError(f"q_scale must be a finite number > 0; got {q_scale}")
         m = np.asarray(motor_noise, dtype=float)
         if m.shape != (2, 2) or not np.all(np.isfinite(m)) or m[0, 0] < 0 or m[1, 1] < 0:
             raise ValueError(f"motor_noise must be a finite 2x2 PSD matrix; got {m}")
@@ -174,7 +187,7 @@ class CovarianceComputer(eqx.Module):
         amp_c = float(fitting_error(odometer.cosine).amplitude_a)
         amp_s = float(fitting_error(odometer.sine).amplitude_a)
         i_xq = float(mult_q.i_x[0])
-        mvv, mvw, mww = m[0, 0], m[0, 1], m[1, 1]
+        mvv, mvw, mww = q_scale * m[0, 0], q_scale * m[0, 1], q_scale * m[1, 1]
         # Q currents: node current = C tau a Q; the Q signal per unit of c^2, s c, c, ...
         per_unit = np.array(
             [amp_c**2 / i_xq, amp_s * amp_c / i_xq, amp_c, amp_s**2 / i_xq, amp_s, 1.0]

@@ -247,6 +247,36 @@ def test_grad_through_whole_filter_matches_finite_difference(runs):
     assert_close(grad[jnp.array([2, 5])], fd, rtol=1e-5, atol=1e-12)
 
 
+def test_trim_cancels_offsets_and_leaves_the_nominal_design_alone(filt, key):
+    same = filt.trim(filt)
+    leaves = zip(jax.tree.leaves(same), jax.tree.leaves(filt), strict=True)
+    # The nominal design has no offsets and nominal gains: trimming it is the identity, up
+    # to the least-squares tail fit (its residual is the shapers' 2 % model error, so the
+    # tails move by under 2 %).
+    assert all(np.allclose(np.asarray(a), np.asarray(b), rtol=2e-2, atol=0) for a, b in leaves)
+    die = filt.mismatch(key)
+    trimmed = die.trim(filt)
+    zero = jnp.zeros(6)
+    before = jax.vmap(lambda m, a, b: m(a, b))(die.covariance.mult_ap, zero, zero)
+    after = jax.vmap(lambda m, a, b: m(a, b))(trimmed.covariance.mult_ap, zero, zero)
+    assert np.abs(np.asarray(before)).min() > 1e-12  # a die's offsets are ~0.1-1 nA
+    assert_close(after, zero, rtol=0, atol=1e-20)
+    gm = trimmed.covariance.transconductor
+    assert_close(
+        gm(trimmed.covariance.v_zero[jnp.array([2, 4, 5])], gm_ref(trimmed)), 0.0, atol=1e-20
+    )
+    m_x, n_x = trimmed.odometer.mult_x, filt.odometer.mult_x
+    i_cos, i_v = trimmed.odometer.cosine.of_angle(0.0), 0.5 * n_x.i_y
+    want = n_x(filt.odometer.cosine.of_angle(0.0), i_v)
+    # One step of the gain trim: the output goes as 1 / i_x only to first order (the cell's
+    # compression moves with i_x too), so under 1 % is left (an 8 % spread before).
+    assert_close(m_x(i_cos, i_v), want, rtol=1e-2)
+
+
+def gm_ref(f):
+    return f.covariance.v_ref_gm
+
+
 def test_nan_range_is_skipped_and_counted(filt, runs):
     run = _one(runs, 0)
     run = run._replace(z=run.z.at[5].set(jnp.nan))
@@ -276,6 +306,7 @@ def test_energy_and_bias_currents(filt):
         (dict(adc_bits=3), "adc_bits"),
         (dict(p_pos=-1.0), "p_pos"),
         (dict(span_gm=3.0), "span_gm"),
+        (dict(q_scale=0.0), "q_scale"),
     ],
 )
 def test_bad_construction_raises(kwargs, match):
