@@ -202,3 +202,40 @@ def trimmed_mismatch_errors(shaper, keys, process=None, theta=None) -> ShaperErr
         return fitting_error(trim_tail_currents(mismatch(key, shaper, process), theta), theta)
 
     return jax.vmap(one)(keys)
+
+
+def trim_multiplier(mult, di_1_max, di_2_max, *, i_x_nominal=None, n_grid=9, iterations=4):
+    """The multiplier with its trims re-set by least squares on its static map: an ideal
+    per-die calibration of the four knobs a designer gives a Gilbert cell.
+
+    Knobs: the two input offset currents, the output offset current and the input-1
+    common mode ``i_x`` (its gain). Target: the ideal product di_1 di_2 / i_x_nominal on an
+    ``n_grid`` x ``n_grid`` grid over |di_1| <= ``di_1_max``, |di_2| <= ``di_2_max`` (A).
+    The map is nearly linear in the knobs, so a few Gauss-Newton steps (Jacobian by
+    ``jax.jacfwd``) converge; what they cannot remove is the curvature the core-pair
+    threshold mismatch leaves (the common mode of input 2 leaking through sech^2).
+    Pure JAX, so it ``vmap``s over a Monte Carlo.
+    """
+    i_x_nominal = mult.i_x if i_x_nominal is None else i_x_nominal
+    g1 = jnp.linspace(-1.0, 1.0, n_grid) * di_1_max
+    g2 = jnp.linspace(-1.0, 1.0, n_grid) * di_2_max
+    d1, d2 = (a.ravel() for a in jnp.meshgrid(g1, g2))
+    full_scale = di_1_max * di_2_max / i_x_nominal
+    target = d1 * d2 / i_x_nominal
+    # Knobs in units of i_x_nominal, as deviations from the die's values.
+    k0 = jnp.stack([mult.i_offset_1, mult.i_offset_2, mult.i_offset_out, mult.i_x])
+
+    def with_knobs(z):
+        k = k0 + z * i_x_nominal
+        return eqx.tree_at(
+            lambda m: (m.i_offset_1, m.i_offset_2, m.i_offset_out, m.i_x), mult, tuple(k)
+        )
+
+    def residual(z):
+        return (with_knobs(z)(d1, d2) - target) / full_scale
+
+    z = jnp.zeros(4)
+    for _ in range(iterations):
+        r, jac = residual(z), jax.jacfwd(residual)(z)
+        z = z - jnp.linalg.solve(jac.T @ jac + 1e-12 * jnp.eye(4), jac.T @ r)
+    return with_knobs(z)

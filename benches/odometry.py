@@ -13,9 +13,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from analog import fit, trim_tail_currents, tune_shaper
+from analog import fit, tune_shaper
 from benches._report import BenchOutput, Table
 from system import AnalogOdometer, odometry_closed_form, position_snr
+from system._calibration import (
+    compensate_residual,
+    scaled_area,
+    scaled_currents,
+    scaled_energy,
+    trim_die,
+)
 from system._reference import simulate_scipy
 
 V_DD = 5.0  # V (thesis 6.3.1)
@@ -33,9 +40,13 @@ class Config:
     n_dies: int = 128  # mismatch Monte Carlo
     area_factors: tuple = (1, 16, 256)
     energy_scales: tuple = (0.01, 0.1, 1.0)
+    current_scales: tuple = (0.1, 1.0, 10.0)  # currents at fixed capacitance
+    design_area: float = 16.0  # shaper/multiplier area factor of the design point
+    substep_counts: tuple = (4, 8, 16, 32)  # convergence of the time stepping
     tune_dies: int = 2  # noise draws of the end-to-end loss
     tune_steps: int = 10
     throughput_instances: tuple = (1, 1000)
+    grad_dies: int = 16  # dies of the batched gradient-cost measurement
     scipy_sequences: int = 2
     seed: int = 0
 
@@ -50,9 +61,12 @@ class Config:
             n_dies=64,
             area_factors=(1, 16),
             energy_scales=(0.01, 1.0),
+            current_scales=(0.1, 10.0),
+            substep_counts=(8, 16),
             tune_dies=2,
             tune_steps=0,  # block-level tuning only: the end-to-end compile is minutes
             throughput_instances=(1, 100),
+            grad_dies=4,
             scipy_sequences=1,
         )
 
@@ -64,9 +78,12 @@ class Config:
             n_dies=4,
             area_factors=(1,),
             energy_scales=(1.0,),
+            current_scales=(10.0,),
+            substep_counts=(4,),
             tune_dies=1,
             tune_steps=0,
             throughput_instances=(2,),
+            grad_dies=2,
             scipy_sequences=1,
         )
 
@@ -102,78 +119,6 @@ def _stats(snr):
         "p95": float(np.percentile(snr, 95)),
         "mean": float(np.mean(snr)),
     }
-
-
-def scaled_area(odometer, factor):
-    """Shaper and multiplier devices with W and L scaled by sqrt(factor) (area x factor)."""
-    s = jnp.sqrt(factor)
-    paths = [
-        lambda o: o.sine.pairs,
-        lambda o: o.cosine.pairs,
-        lambda o: o.mult_x,
-        lambda o: o.mult_y,
-    ]
-    for p in paths:
-        odometer = eqx.tree_at(
-            lambda o, p=p: (p(o).w_m, p(o).l_m),
-            odometer,
-            (p(odometer).w_m * s, p(odometer).l_m * s),
-        )
-    return odometer
-
-
-def scaled_energy(odometer, scale):
-    """Every bias and signal current and every capacitor times ``scale``: same time scale,
-    energy x scale, shot noise and kT/C relatively smaller by sqrt(scale)."""
-
-    def mul(x):
-        return x * scale
-
-    o = odometer
-    o = eqx.tree_at(
-        lambda m: (m.converter_left.i_full_scale, m.converter_right.i_full_scale),
-        o,
-        (mul(o.converter_left.i_full_scale), mul(o.converter_right.i_full_scale)),
-    )
-    o = eqx.tree_at(
-        lambda m: (m.sine.pairs.i_bias, m.cosine.pairs.i_bias, m.cosine.i_sink),
-        o,
-        (mul(o.sine.pairs.i_bias), mul(o.cosine.pairs.i_bias), mul(o.cosine.i_sink)),
-    )
-    for name in ("mult_x", "mult_y"):
-        o = eqx.tree_at(
-            lambda m, n=name: (getattr(m, n).i_x, getattr(m, n).i_y, getattr(m, n).i_floor),
-            o,
-            (mul(getattr(o, name).i_x), mul(getattr(o, name).i_y), mul(getattr(o, name).i_floor)),
-        )
-    for name in ("theta", "x", "y"):
-        o = eqx.tree_at(
-            lambda m, n=name: (getattr(m, n).c_farad, getattr(m, n).i_bias_amp),
-            o,
-            (mul(getattr(o, name).c_farad), mul(getattr(o, name).i_bias_amp)),
-        )
-    o = eqx.tree_at(
-        lambda m: (m.reset.i_bias_comparator, m.reset.i_bias_buffer),
-        o,
-        (mul(o.reset.i_bias_comparator), mul(o.reset.i_bias_buffer)),
-    )
-    return o
-
-
-def compensate_residual(odometer):
-    """Move the comparator thresholds so that each wrap removes exactly one turn from the
-    node's release level: v_max = v_reset + v_residual + period, v_min likewise below.
-
-    The exact reset form has no gradient with respect to a threshold (the jump is not
-    differentiated), so this trim is set by its closed form, not by descent.
-    """
-    r = odometer.reset
-    period = odometer.sine.angle_map.v_per_turn
-    return eqx.tree_at(
-        lambda o: (o.reset.v_max, o.reset.v_min),
-        odometer,
-        (r.v_reset + r.v_residual + period, r.v_reset - r.v_residual - period),
-    )
 
 
 def tuned_odometer(odometer, u, refs, dt, config, key):
@@ -218,36 +163,58 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
     return result.model, result
 
 
-def trim_die(die, nominal):
-    """A die after a per-chip calibration, each step one a designer would do:
+def _seconds(f, *args, reps=3):
+    """Mean wall time of ``f(*args)`` after one warm-up call (compile apart), s."""
+    jax.block_until_ready(f(*args))
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        jax.block_until_ready(f(*args))
+    return (time.perf_counter() - t0) / reps
 
-    - the motor map's mirror ratios re-set so that converter and mirror gains give the
-      nominal C (what the robot's motor calibration, thesis ch. 4, measures anyway);
-    - each shaper's tails re-set by least squares (:func:`analog.trim_tail_currents`);
-    - each multiplier's output offset cancelled at zero input (one measurement each).
 
-    Pure JAX: ``vmap`` over dies (``nominal`` unbatched)."""
-    gains = jnp.stack(
-        [
-            die.converter_left(1.0) - die.converter_left(0.0),
-            die.converter_right(1.0) - die.converter_right(0.0),
-        ]
-    )
-    nominal_gains = jnp.stack([nominal.converter_left(1.0), nominal.converter_right(1.0)])
-    for name in ("motor_map_v", "motor_map_omega"):
-        ratio = getattr(nominal, name).ratio * nominal_gains / gains
-        die = eqx.tree_at(lambda o, n=name: getattr(o, n).ratio, die, ratio)
-    die = eqx.tree_at(
-        lambda o: (o.sine, o.cosine),
-        die,
-        (trim_tail_currents(die.sine), trim_tail_currents(die.cosine)),
-    )
-    for name in ("mult_x", "mult_y"):
-        m = getattr(die, name)
-        die = eqx.tree_at(
-            lambda o, n=name: getattr(o, n).i_offset_out, die, m.i_offset_out - m(0.0, 0.0)
-        )
-    return die
+def grad_cost(odometer, u, dt):
+    """Forward and gradient time of the mean squared trajectory error over sequences ``u``
+    (S, K, 2); ``odometer`` a single die or batched over dies (then the loss is summed over
+    dies, as in a per-die calibration). Gradient with respect to every block parameter."""
+    refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
+    batched = jnp.ndim(odometer.volts_per_m) > 0
+
+    def one(o):
+        poses = jax.vmap(lambda uu: o.simulate(uu, dt).pose)(u)
+        return jnp.mean((poses - refs) ** 2)
+
+    def loss(o):
+        return jnp.sum(jax.vmap(one)(o)) if batched else one(o)
+
+    t_fwd = _seconds(eqx.filter_jit(loss), odometer)
+    t_grad = _seconds(eqx.filter_jit(jax.grad(loss)), odometer)
+    n = (jnp.shape(odometer.volts_per_m) or (1,))[0]
+    return {
+        "instances": int(n) * u.shape[0],
+        "forward_s": t_fwd,
+        "grad_s": t_grad,
+        "grad_over_forward": t_grad / t_fwd,
+    }
+
+
+def step_convergence(odometer, u, config):
+    """Max position and heading error of the noiseless circuit against the same circuit at
+    8x the finest substep count: the time stepping's own error. Between resets the scheme
+    is 4th order; a reset costs O(h) (its crossing is located exactly, but the x, y
+    Simpson rule straddles the jump in V_theta), so with wraps the error is 1st order."""
+    counts = sorted(config.substep_counts)
+    fine = odometer.replace_substeps(8 * counts[-1]).simulate(u, config.dt)
+    out = {
+        "reference_substeps": 8 * counts[-1],
+        "wraps": int(jnp.max(jnp.abs(fine.pose[:, 2])) // (2 * jnp.pi)),
+    }
+    for n in counts:
+        run = odometer.replace_substeps(n).simulate(u, config.dt)
+        out[str(n)] = {
+            "position_m": float(jnp.max(jnp.abs(run.pose[:, :2] - fine.pose[:, :2]))),
+            "heading_rad": float(jnp.max(jnp.abs(run.pose[:, 2] - fine.pose[:, 2]))),
+        }
+    return out
 
 
 def throughput(odometer, u, dt, config):
@@ -274,31 +241,24 @@ def throughput(odometer, u, dt, config):
     for s in range(config.scipy_sequences):
         simulate_scipy(odometer, u[s], dt)
     scipy_rate = config.scipy_sequences * u.shape[1] / (time.perf_counter() - t0)
-    ref = odometry_closed_form(u[0])
-
-    def loss(o):
-        return jnp.mean((o.simulate(u[0], dt).pose - ref) ** 2)
-
-    fwd, grad = eqx.filter_jit(loss), eqx.filter_jit(jax.grad(loss))
-    fwd(odometer).block_until_ready()
-    jax.block_until_ready(grad(odometer))
-    reps = 5
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        fwd(odometer).block_until_ready()
-    t_fwd = (time.perf_counter() - t0) / reps
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        jax.block_until_ready(grad(odometer))
-    t_grad = (time.perf_counter() - t0) / reps
+    grads = {
+        "single": grad_cost(odometer, u[:1], dt),
+        "batched": grad_cost(
+            jax.vmap(lambda k: odometer.mismatch(k))(
+                jax.random.split(jax.random.key(1), config.grad_dies)
+            ),
+            u,
+            dt,
+        ),
+    }
     out.update(
         {
             "instance_steps_per_s": best,
             "scipy_instance_steps_per_s": scipy_rate,
             "ratio_vs_scipy": best / scipy_rate,
-            "forward_s": t_fwd,
-            "grad_s": t_grad,
-            "grad_over_forward": t_grad / t_fwd,
+            "grad_cost": grads,
+            "grad_over_forward": grads["batched"]["grad_over_forward"],
+            "grad_over_forward_single": grads["single"]["grad_over_forward"],
             "devices": [str(d) for d in jax.devices()],
         }
     )
@@ -341,19 +301,35 @@ def run(config: Config) -> BenchOutput:
         for f in config.area_factors
     }
     t_op = config.n_commands * config.dt / float(thesis.theta.tau_scale)
+    design = scaled_area(tuned, config.design_area)
+    snr["design_area_factor"] = config.design_area
+    snr["design_mismatch_trimmed"] = mc_snr(design, trim=True)
     energy = {}
     for s in config.energy_scales:
-        o = scaled_energy(tuned, s)
+        o = scaled_energy(design, s)
         energy[f"{s:g}"] = {
             "energy_j": float(o.energy_per_computation(V_DD, t_op)),
             "snr_nominal": nominal_snr(o),
-            "snr_mismatch": mc_snr(o),
+            "snr_mismatch_trimmed": mc_snr(o, trim=True),
+        }
+    currents = {}
+    for s in config.current_scales:
+        o = scaled_currents(design, s)
+        t = t_op / s
+        currents[f"{s:g}"] = {
+            "operation_time_s": t,
+            "sum_bias_currents_a": float(jnp.sum(o.bias_currents())),
+            "energy_j": float(o.energy_per_computation(V_DD, t)),
+            "snr_nominal": nominal_snr(o),
+            "snr_mismatch_trimmed": mc_snr(o, trim=True),
         }
     bias = np.asarray(thesis.bias_currents())
     data = {
         "snr": snr,
         "snr_by_area_factor": area,
         "snr_by_energy_scale": energy,
+        "snr_by_current_scale": currents,
+        "step_convergence": step_convergence(tuned, u[0], config),
         "tuning": {
             "end_to_end_steps": config.tune_steps,
             "loss_history": [] if tune_result is None else tune_result.history.tolist(),
@@ -403,11 +379,18 @@ def _tables(d):
                 "target 100:1",
             ],
             [
-                "tuned, dies trimmed (shaper tails, multiplier offsets)",
+                "tuned, dies trimmed (motor map, shaper tails, multiplier offsets and gain)",
                 "",
                 s["tuned_mismatch_trimmed"]["p50"],
                 s["tuned_mismatch_trimmed"]["p5"],
                 "",
+            ],
+            [
+                f"tuned, {s['design_area_factor']:g}x area, dies trimmed (thesis energy)",
+                "",
+                s["design_mismatch_trimmed"]["p50"],
+                s["design_mismatch_trimmed"]["p5"],
+                "target 100:1",
             ],
         ],
     )
@@ -425,13 +408,49 @@ def _tables(d):
             for f, v in d["snr_by_area_factor"].items()
         ],
     )
+    area_note = f"tuned design, {s['design_area_factor']:g}x shaper/multiplier area, dies trimmed"
     en = Table(
-        "Energy per odometry computation vs current/capacitor scale (tuned design)",
-        ["scale", "energy (J)", "SNR nominal", "SNR mismatch p50"],
+        f"Energy per odometry computation vs current and capacitor scale ({area_note})",
+        ["scale", "energy (J)", "SNR nominal", "SNR mismatch p50", "SNR mismatch p5"],
         [
-            [f, v["energy_j"], v["snr_nominal"], v["snr_mismatch"]["p50"]]
+            [
+                f,
+                v["energy_j"],
+                v["snr_nominal"],
+                v["snr_mismatch_trimmed"]["p50"],
+                v["snr_mismatch_trimmed"]["p5"],
+            ]
             for f, v in d["snr_by_energy_scale"].items()
         ],
+    )
+    cur = Table(
+        f"Currents scaled at fixed capacitance: operation time at equal energy ({area_note})",
+        [
+            "current scale",
+            "sum of bias currents (A)",
+            "operation time (s)",
+            "energy (J)",
+            "SNR nominal",
+            "SNR mismatch p50",
+        ],
+        [
+            [
+                f,
+                v["sum_bias_currents_a"],
+                v["operation_time_s"],
+                v["energy_j"],
+                v["snr_nominal"],
+                v["snr_mismatch_trimmed"]["p50"],
+            ]
+            for f, v in d["snr_by_current_scale"].items()
+        ],
+    )
+    conv = d["step_convergence"]
+    steps = Table(
+        f"Time-stepping error vs substeps per command (reference: {conv['reference_substeps']}"
+        f" substeps; 1st order through resets, 4th between)",
+        ["substeps", "max position error (m)", "max heading error (rad)"],
+        [[n, v["position_m"], v["heading_rad"]] for n, v in conv.items() if isinstance(v, dict)],
     )
     e = d["energy_j"]
     t = d["throughput"]
@@ -449,10 +468,15 @@ def _tables(d):
             ["instance-steps/s (JAX, batched)", t["instance_steps_per_s"], ""],
             ["instance-steps/s (scipy solve_ivp)", t["scipy_instance_steps_per_s"], ""],
             ["ratio vs scipy", t["ratio_vs_scipy"], "target >= 300"],
-            ["grad / forward time", t["grad_over_forward"], "target <= 3"],
+            [
+                f"grad / forward time, {t['grad_cost']['batched']['instances']} dies x sequences",
+                t["grad_over_forward"],
+                "target <= 3",
+            ],
+            ["grad / forward time, one sequence", t["grad_over_forward_single"], ""],
         ],
     )
-    return [acc, area, en, cost]
+    return [acc, area, en, cur, steps, cost]
 
 
 def _plot_fig611(path, thesis, tuned):
@@ -491,7 +515,12 @@ def _plot_energy(path, d):
     e = [v["energy_j"] for v in rows.values()]
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.loglog(e, [v["snr_nominal"] for v in rows.values()], "o-", label="nominal die (noise only)")
-    ax.loglog(e, [v["snr_mismatch"]["p50"] for v in rows.values()], "s-", label="mismatch p50")
+    ax.loglog(
+        e,
+        [v["snr_mismatch_trimmed"]["p50"] for v in rows.values()],
+        "s-",
+        label="mismatch p50, trimmed dies",
+    )
     ax.axhline(THESIS_SNR_SPEC, color="k", ls=":", label="100:1 specification")
     ax.axhline(THESIS_SNR_ESTIMATE, color="grey", ls="--", label="45:1 thesis estimate")
     ax.set_xlabel("energy per odometry computation (J)")

@@ -355,7 +355,11 @@ class AnalogOdometer(eqx.Module):
                 new, flags = self._substep(state, drive, h, skey)
                 return new, (flags, jnp.stack([new.theta.v, new.v_x, new.v_y]) if record else None)
 
-            state, (flags, trace) = jax.lax.scan(sub, state, jnp.arange(self.n_substeps))
+            # Rematerialise each substep in the backward pass instead of storing its
+            # intermediates: the stored residuals cost more than recomputing them.
+            state, (flags, trace) = jax.lax.scan(
+                jax.checkpoint(sub), state, jnp.arange(self.n_substeps)
+            )
             counts = jnp.stack([jnp.sum(f) for f in flags])
             return state, (self.pose(state), state, counts, trace)
 

@@ -1,11 +1,13 @@
 """The odometry bench's pieces against direct computation, and its tiny run (slow)."""
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import assert_close
 
+import system
 from benches import odometry as bench
 from system import AnalogOdometer, odometry_closed_form, position_snr
 
@@ -16,7 +18,7 @@ def odometer():
 
 
 def test_energy_scale_scales_energy_and_keeps_the_computation(odometer):
-    scaled = bench.scaled_energy(odometer, 10.0)
+    scaled = system.scaled_energy(odometer, 10.0)
     assert_close(
         scaled.energy_per_computation(5.0, 1e-3),
         10.0 * odometer.energy_per_computation(5.0, 1e-3),
@@ -29,14 +31,14 @@ def test_energy_scale_scales_energy_and_keeps_the_computation(odometer):
 
 
 def test_residual_compensation_makes_a_wrap_exactly_one_turn(odometer):
-    comp = bench.compensate_residual(odometer)
+    comp = system.compensate_residual(odometer)
     r, turn = comp.reset, float(odometer.sine.angle_map.v_per_turn)
     up, down = r.release_levels
     assert_close(r.threshold_high - up, turn, rtol=1e-12)
     assert_close(down - r.threshold_low, turn, rtol=1e-12)
     # Through a wrap the compensated computer loses no angle (dead time aside).
     u = jnp.array([[-1.0, 1.0]] * 8)  # 2 rad/s: one wrap after pi s
-    no_dead = bench.eqx.tree_at(lambda o: o.reset.spike_width_s, comp, 1e-15)
+    no_dead = eqx.tree_at(lambda o: o.reset.spike_width_s, comp, 1e-15)
     theta = no_dead.simulate(u, 0.5).pose[:, 2]
     assert_close(theta, odometry_closed_form(u)[:, 2], atol=1e-9)
 
@@ -52,7 +54,7 @@ def test_snr_pools_sequences_like_position_snr(odometer):
 
 
 def test_area_scaling_reaches_the_mismatched_devices(odometer):
-    big = bench.scaled_area(odometer, 16.0)
+    big = system.scaled_area(odometer, 16.0)
     assert_close(
         big.sine.pairs.w_m * big.sine.pairs.l_m, 16 * odometer.sine.pairs.w_m**2, rtol=1e-12
     )
@@ -76,7 +78,7 @@ def test_trimming_a_die_restores_its_nominal_motor_map_and_helps(odometer):
     u = bench.random_commands(jax.random.key(6), 2, 8)
     refs = jax.vmap(odometry_closed_form)(u)
     dies = jax.vmap(lambda k: odometer.mismatch(k))(keys)
-    trimmed = jax.vmap(lambda d: bench.trim_die(d, odometer))(dies)
+    trimmed = jax.vmap(lambda d: system.trim_die(d, odometer))(dies)
     one = jax.tree.map(lambda x: x[0], trimmed)
     duty = {"u_left": jnp.array([1.0, 0.0, -0.5]), "u_right": jnp.array([0.0, 1.0, 0.7])}
     for line in ("i_v", "i_omega"):  # the drive currents are the nominal ones again

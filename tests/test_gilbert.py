@@ -7,6 +7,7 @@ import pytest
 from conftest import assert_close
 from scipy.optimize import brentq
 
+import analog
 from analog import GilbertMultiplier, thermal_voltage
 
 SWEEP_1 = np.linspace(-20e-9, 20e-9, 81)  # thesis Fig. 6.9
@@ -126,3 +127,30 @@ def test_bias_currents():
 def test_bad_parameters_raise(params, message):
     with pytest.raises(ValueError, match=message):
         GilbertMultiplier.thesis(**params)
+
+
+def test_trim_restores_an_offset_and_gain_error_exactly():
+    # Offsets and a gain error are what the four knobs can undo: the trimmed cell is the
+    # ideal product again (Gauss-Newton on an exactly solvable problem: to rounding).
+    ideal = GilbertMultiplier.thesis()
+    die = ideal.replace(i_offset_1=3e-9, i_offset_2=-2e-9, i_offset_out=1e-9, i_x=102e-9)
+    trimmed = analog.trim_multiplier(die, 70e-9, 70e-9, i_x_nominal=ideal.i_x)
+    d1 = jnp.linspace(-60e-9, 60e-9, 7)[:, None]
+    d2 = jnp.linspace(-60e-9, 60e-9, 5)[None, :]
+    assert_close(trimmed(d1, d2), ideal(d1, d2), atol=1e-6 * 36e-9)
+
+
+def test_trim_reduces_a_mismatched_cells_error(key):
+    ideal = GilbertMultiplier.thesis()
+    dies = jax.vmap(lambda k: analog.mismatch(k, ideal))(jax.random.split(key, 16))
+    trimmed = jax.vmap(lambda m: analog.trim_multiplier(m, 70e-9, 70e-9, i_x_nominal=1e-7))(dies)
+    d1, d2 = jnp.meshgrid(jnp.linspace(-70e-9, 70e-9, 9), jnp.linspace(-70e-9, 70e-9, 9))
+    target = ideal(d1, d2)
+
+    def rms(m):
+        return jnp.sqrt(jnp.mean((m(d1, d2) - target) ** 2))
+
+    before, after = jax.vmap(rms)(dies), jax.vmap(rms)(trimmed)
+    # Least squares over these knobs cannot be worse than leaving them (z = 0 is feasible).
+    assert np.all(np.asarray(after) <= np.asarray(before) * (1 + 1e-9))
+    assert float(jnp.median(after)) < 0.5 * float(jnp.median(before))
