@@ -1,9 +1,21 @@
-"""KEPLR-M systems composed from the analog blocks: the analog odometry computer.
+"""KEPLR-M systems composed from the analog blocks: the analog odometry computer, its
+calibration, and the hybrid EKF (float reference; analog and fixed-point variants share
+its interface).
 
 Importing it turns on float64 in JAX (through :mod:`analog`).
 """
 
 import analog  # noqa: F401  (float64 on)
+from system._calibration import (
+    calibrate_dies,
+    compensate_residual,
+    scaled_area,
+    scaled_currents,
+    scaled_energy,
+    trim_die,
+)
+from system._ekf import DiscreteEKF, HybridEKF
+from system._estimate import EKFResult, chi2_interval, nees, nis, position_rmse
 from system._kinematics import (
     THESIS_DT,
     THESIS_MOTOR_MAP,
@@ -21,19 +33,39 @@ from system._odometer import (
     OdometerState,
     OdometryResult,
 )
+from system._scenario import SENSOR_RESOLUTION_M, Scenario, ScenarioRun, beacon_range
+from system._scenario import simulate as simulate_scenario
 
 __all__ = [
     "DRIVE_SIGNALS",
     "INTEGRATION_NODES",
     "NETLIST",
+    "SENSOR_RESOLUTION_M",
     "THESIS_DT",
     "THESIS_MOTOR_MAP",
     "AnalogOdometer",
+    "DiscreteEKF",
+    "EKFResult",
+    "HybridEKF",
     "OdometerState",
     "OdometryResult",
+    "Scenario",
+    "ScenarioRun",
+    "beacon_range",
+    "calibrate_dies",
+    "chi2_interval",
+    "compensate_residual",
     "motor_map",
+    "nees",
+    "nis",
     "odometry_closed_form",
+    "position_rmse",
     "position_snr",
+    "scaled_area",
+    "scaled_currents",
+    "scaled_energy",
+    "simulate_scenario",
     "travelled_distance",
+    "trim_die",
     "unicycle_rhs",
 ]
