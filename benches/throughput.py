@@ -64,11 +64,12 @@ class Config:
 
     @classmethod
     def quick(cls):
-        # Compiling dominates (seconds per executable, whatever its size), so quick keeps
-        # three executables and leaves the two-device child (its own compiles) out.
+        # Compiling dominates (~5 s of CPU per executable, whatever its size), so quick keeps
+        # two Monte Carlo executables (its steps sweep is the one shared point) and leaves
+        # the two-device child, with its own compiles, out.
         return cls(
             instances=(1, 1000),
-            steps=(10, 100),
+            steps=(10,),
             steps_instances=1,
             scipy_sequences=1,
             shard_devices=0,
@@ -190,18 +191,18 @@ def _compiled(fn, *args):
 
 
 def time_calls(call, min_run_s=0.0):
-    """(first call s, mean s of the calls after it, repeats after the first, last result);
-    calls after the first are repeated until they add up to ``min_run_s``."""
+    """(first call s, median s of the calls after it, how many, last result); calls after
+    the first repeat until they add up to ``min_run_s``. The median, not the mean: on a
+    shared machine a few calls are slowed by other work."""
     t0 = time.perf_counter()
     out = jax.block_until_ready(call())
     first = time.perf_counter() - t0
-    reps, total = 0, 0.0
-    while reps == 0 or total < min_run_s:
+    times = []
+    while not times or sum(times) < min_run_s:
         t0 = time.perf_counter()
         out = jax.block_until_ready(call())
-        total += time.perf_counter() - t0
-        reps += 1
-    return first, total / reps, reps, out
+        times.append(time.perf_counter() - t0)
+    return first, float(np.median(times)), len(times), out
 
 
 def _measure(call, compile_s, instances, steps, min_run_s):
@@ -489,8 +490,9 @@ def _run(config, probe):
     u_grad = random_commands(k_grad, 1, config.grad_steps)[0]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(config.compile_workers) as pool:
-        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool)
+        # The gradient compiles first: they need no dies, so they overlap the die draw.
         grad_jobs = _build_grad(odometer, u_grad, config.dt, pool)
+        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool)
         for job in [*built.values(), *grad_jobs]:
             job.result()
     compile_phase_s = time.perf_counter() - t0

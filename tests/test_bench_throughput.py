@@ -87,6 +87,13 @@ def test_tiny_run_rates_follow_from_its_own_timings(tiny):
     )
 
 
+def test_time_calls_counts_the_first_call_apart():
+    calls = []
+    first, run_s, reps, out = bench.time_calls(lambda: calls.append(len(calls)) or len(calls), 0.0)
+    # One first call, then one timed call when no minimum run time is asked for.
+    assert (reps, out, len(calls)) == (1, 2, 2) and first >= 0 and run_s >= 0
+
+
 def test_configs_cap_the_work_of_big_batches():
     full = bench.Config.full()
     assert full.steps_for(10_000) == 2 and full.steps_for(1000) == 10
