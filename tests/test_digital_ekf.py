@@ -93,9 +93,18 @@ def _batch(filt, runs):
 
 @pytest.fixture(scope="module")
 def runs():
-    """N_RUNS default-scenario runs; run 1 has NaN ranges at three measured steps."""
+    """N_RUNS default-scenario runs; run 1 has NaN ranges at three measured steps, run 3
+    starts its estimate on the beacon and stands still for three commands (the filters see
+    that; its truth is left as drawn), then goes unmeasured for 20 commands, away from where
+    the range's curvature (1/r) amplifies any rounding."""
     r = _runs(SCENARIO, 5, N_RUNS)
-    return r._replace(z=r.z.at[1, jnp.array([10, 50, 51])].set(jnp.nan))
+    x0 = r.x0.at[3, :2].set(jnp.asarray(SCENARIO.beacon))
+    return r._replace(
+        z=r.z.at[1, jnp.array([10, 50, 51])].set(jnp.nan),
+        u=r.u.at[3, :3].set(0.0),
+        x0=x0,
+        measured=r.measured.at[3, 3:23].set(False),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -155,16 +164,21 @@ def test_32_bits_agree_with_the_float_discrete_ekf(results, references, runs):
     filt = FixedPointEKF.from_scenario(SCENARIO, 32)
     pos_lsb, th_lsb, p_lsb = _lsb(filt)
     res, (xr, pr) = results[32], references
-    # every command rounds each stored result to within an LSB; the filter is stable, so
-    # the errors of K commands add at most linearly: 2 K LSB of each quantity
+    # every command rounds each stored result (a few roundings of <= 1/2 LSB); the filter
+    # is stable, so the errors of K commands add at most linearly: 2 K LSB of the state.
+    # A P entry takes about four roundings a command (F P F', + Q, Joseph's two terms)
+    # and inherits the state's error through F and the gain: 4 K LSB
     n = 2 * K
     assert_close(res.x[..., :2], xr[..., :2], rtol=0, atol=n * pos_lsb, what="position")
     assert_close(res.x[..., 2], xr[..., 2], rtol=0, atol=n * th_lsb, what="heading")
-    assert_close((np.asarray(res.p) - pr) / p_lsb, 0.0, rtol=0, atol=n, what="P in its LSB")
+    assert_close((np.asarray(res.p) - pr) / p_lsb, 0.0, rtol=0, atol=2 * n, what="P in LSB")
     assert int(jnp.sum(res.overflow_total)) == 0 and int(jnp.sum(res.not_pd)) == 0
-    # the NaN ranges of run 1 were skipped and counted, as by the float filter
+    # the NaN ranges of run 1 were skipped and counted; so were run 3's on-beacon updates
     assert res.skipped.tolist() == [0, 3, 0, 0]
     assert not bool(res.updated[1, 50]) and bool(res.updated[1, 49])
+    assert res.near_beacon.tolist() == [0, 0, 0, 3]
+    assert not np.any(np.asarray(res.updated[3, :23])) and bool(res.updated[3, 23])
+    assert_close(res.innovation_var[3, :3], SCENARIO.sigma_range**2, what="S = R on the beacon")
 
 
 def test_32_bits_agree_with_system_discrete_ekf(results, runs, references):
@@ -180,6 +194,7 @@ def test_32_bits_agree_with_system_discrete_ekf(results, runs, references):
     assert_close(res.x[..., :2], ref.x[..., :2], rtol=0, atol=2 * K * pos_lsb)
     assert_close(res.x[..., 2], ref.x[..., 2], rtol=0, atol=2 * K * th_lsb)
     assert res.skipped.tolist() == ref.skipped.tolist()
+    assert res.near_beacon.tolist() == ref.near_beacon.tolist()
     assert res.updated.tolist() == ref.updated.tolist()
 
 
