@@ -19,7 +19,26 @@ BENCHES = {
     "digital": "benches.digital",
     "spice": "benches.spice",
     "throughput": "benches.throughput",
+    "ekf": "benches.ekf",
+    "energy_snr": "benches.energy_snr",  # the main table; NEEDS odometry and ekf
 }
+
+
+def plan(names):
+    """The benches to run, in order: each after the benches its module ``NEEDS`` (a summary
+    bench takes their results of the same run, so they are added when not asked for)."""
+    order = []
+
+    def add(name):
+        if name in order:
+            return
+        for need in getattr(importlib.import_module(BENCHES[name]), "NEEDS", ()):
+            add(need)
+        order.append(name)
+
+    for name in names:
+        add(name)
+    return order
 
 
 def main(argv=None):
@@ -29,12 +48,18 @@ def main(argv=None):
     parser.add_argument("--out", default="results", help="output folder (default: results)")
     args = parser.parse_args(argv)
 
-    names = args.only or list(BENCHES)
+    names = plan(args.only or list(BENCHES))
+    done = {}
     for name in tqdm(names, desc="benches", unit="bench", file=sys.stderr):
         module = importlib.import_module(BENCHES[name])
         config = module.Config.quick() if args.quick else module.Config.full()
         start = time.perf_counter()
-        output = module.run(config)
+        needs = getattr(module, "NEEDS", ())
+        if needs:
+            output = module.run(config, {n: done[n] for n in needs})
+        else:
+            output = module.run(config)
+        done[name] = {"config": config, "data": output.data}
         output.data.setdefault("meta", {})
         output.data["meta"].update(
             {"quick": args.quick, "wall_s": time.perf_counter() - start, "config": repr(config)}

@@ -1,0 +1,408 @@
+"""The EKF bench: float, analog and fixed-point filters on the same truth runs (thesis 7.4).
+
+``python -m benches --only ekf`` writes ``ekf.json`` / ``ekf.md`` / figures. Every filter
+sees the same drawn runs (:func:`system.simulate_scenario`: motor noise, range noise, an
+honest initial estimate) and is scored against the same truth: position RMSE (m), mean
+NEES (3 dof) and NIS (1 dof) beside their 95 % chi-square intervals, the smallest
+eigenvalue of P, and energy per update and per second of operation from each filter's
+own cost model (analog: bias currents, conversions and the digital update; fixed point:
+counted operations under the thesis's assumptions and an MSP430 data sheet).
+"""
+
+from dataclasses import dataclass, replace
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benches._report import BenchOutput, Table
+from digital._ekf import FixedPointEKF
+from system import (
+    DiscreteEKF,
+    HybridEKF,
+    Scenario,
+    chi2_interval,
+    nees,
+    nis,
+    position_rmse,
+    simulate_scenario,
+)
+from system._analog_ekf import AnalogEKF
+
+PRESETS = ("thesis", "datasheet")  # digital energy models, both filters priced alike
+HEADLINE_PRESET = "thesis"  # the thesis's own assumptions (5 cycles/op, 100 uA/MHz, 3 V)
+RMSE_TARGET_RATIO = 1.5  # issue target: analog RMSE within 1.5x of float
+ENERGY_TARGET_RATIO = 10.0  # ... at >= 10x less energy than the 16-bit fixed-point filter
+
+
+@dataclass(frozen=True)
+class Config:
+    n_runs: int = 32  # truth runs (Monte Carlo)
+    n_commands: int = 200  # commands per run (dt = 0.5 s: 100 s of driving)
+    n_dies: int = 8  # mismatched analog dies (each on its own runs' noise)
+    word_bits: tuple = (8, 16, 32)
+    long_steps: int = 100_000  # the positive-definiteness run, float and fixed point
+    long_steps_analog: int = 20_000
+    measure_every: tuple = (1, 2, 4, 8)  # the measurement-interval scan (commands)
+    seed: int = 1
+
+    @classmethod
+    def full(cls):
+        return cls()
+
+    @classmethod
+    def quick(cls):
+        return cls(
+            n_runs=8,
+            n_commands=100,
+            n_dies=4,
+            long_steps=10_000,
+            long_steps_analog=2_000,
+            measure_every=(1, 4),
+        )
+
+    @classmethod
+    def tiny(cls):
+        return cls(
+            n_runs=2,
+            n_commands=12,
+            n_dies=2,
+            word_bits=(16,),
+            long_steps=40,
+            long_steps_analog=20,
+            measure_every=(1, 4),
+        )
+
+
+def scenario_for(config):
+    """The bench's scenario: the default robot, beacon and new TDOA sensor."""
+    return Scenario(n_commands=config.n_commands)
+
+
+def filters(scenario, config):
+    """Name -> filter, every one built from the same scenario."""
+    out = {
+        "float": HybridEKF.from_scenario(scenario),
+        "float_discrete": DiscreteEKF.from_scenario(scenario),
+        "analog": AnalogEKF.from_scenario(scenario).replace(digital_preset=HEADLINE_PRESET),
+    }
+    for bits in config.word_bits:
+        out[f"fixed_{bits}"] = FixedPointEKF.from_scenario(scenario, word_bits=bits)
+    return out
+
+
+@eqx.filter_jit
+def _run_all(filt, runs, keys):
+    """vmap over runs (and dies, when ``filt`` is batched with ``keys``)."""
+    return jax.vmap(lambda r, k: filt.run(r, key=k))(runs, keys)
+
+
+def _scores(results, runs):
+    """Pooled position RMSE, mean NEES/NIS and the smallest eigenvalue over the runs."""
+    mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(results, runs.truth)
+    e = jax.vmap(nees)(results, runs.truth)
+    q = jax.vmap(nis)(results)
+    n_updates = jnp.sum(results.updated)
+    return {
+        "rmse_m": float(jnp.sqrt(jnp.mean(mse))),
+        "nees": float(jnp.mean(e)),
+        "nis": float(jnp.sum(q) / jnp.maximum(n_updates, 1)),
+        "min_eig": float(jnp.min(results.min_eig)),
+        "max_asymmetry": float(jnp.max(results.max_asymmetry)),
+        "skipped": int(jnp.sum(results.skipped)),
+        "near_beacon": int(jnp.sum(results.near_beacon)),
+    }
+
+
+def _energy(name, filt, scenario):
+    """J per update (one measurement cycle) and J per second of operation from the filter's
+    own cost model, under each digital preset (the headline one unsuffixed)."""
+    out = {}
+    if name.startswith("fixed_"):
+        cost = filt.cost(scenario)
+        for preset in PRESETS:
+            per_update = (
+                cost["update"]["energy_j"][preset]
+                + scenario.measure_every * (cost["prediction"]["energy_j"][preset])
+            )
+            sfx = "" if preset == HEADLINE_PRESET else f"_{preset}"
+            out[f"energy_j_per_update{sfx}"] = float(per_update)
+            out[f"energy_j_per_s{sfx}"] = float(cost["energy_j_per_s"][preset])
+        out["ops_prediction"] = cost["prediction"]["ops"]
+        out["ops_update"] = cost["update"]["ops"]
+        return out
+    if name.startswith("analog"):
+        for preset in PRESETS:
+            f = filt.replace(digital_preset=preset)
+            sfx = "" if preset == HEADLINE_PRESET else f"_{preset}"
+            out[f"energy_j_per_update{sfx}"] = float(
+                f.energy_per_update(scenario.measure_every)["total_j"]
+            )
+            out[f"energy_j_per_s{sfx}"] = float(f.energy_per_second(scenario))
+        parts = filt.energy_per_update(scenario.measure_every)
+        out["energy_parts_j"] = {k: float(v) for k, v in parts.items()}
+        out["bias_current_count"] = int(filt.bias_currents().size)
+        return out
+    return {"energy_j_per_update": None, "energy_j_per_s": None}  # float64: not a device
+
+
+def interval_scan(bank, scenario, run_keys, noise_keys, config):
+    """RMSE and energy against the measurement interval: the same truth (same keys), ranges
+    kept every ``m``-th command. The runs' ``measured`` mask is data, so no recompile."""
+    out = {}
+    for m in config.measure_every:
+        sc = replace(scenario, measure_every=m)
+        runs = jax.vmap(lambda k, sc=sc: simulate_scenario(sc, k))(run_keys)
+        row = {"updates_per_s": 1.0 / (m * scenario.dt)}
+        for name in ("float", "analog", "fixed_16"):
+            if name not in bank:
+                continue
+            res = _run_all(bank[name], runs, noise_keys)
+            mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(res, runs.truth)
+            row[name] = {"rmse_m": float(jnp.sqrt(jnp.mean(mse))), **_energy(name, bank[name], sc)}
+        if "fixed_16" in row:
+            for preset in PRESETS:
+                sfx = "" if preset == HEADLINE_PRESET else f"_{preset}"
+                key = f"energy_j_per_s{sfx}"
+                row[f"fixed_16_energy_over_analog{sfx}"] = row["fixed_16"][key] / row["analog"][key]
+            row["analog_rmse_over_float"] = row["analog"]["rmse_m"] / row["float"]["rmse_m"]
+            row["target_met"] = bool(
+                row["analog_rmse_over_float"] <= RMSE_TARGET_RATIO
+                and row["fixed_16_energy_over_analog"] >= ENERGY_TARGET_RATIO
+            )
+        out[str(m)] = row
+    return out
+
+
+def long_run_min_eig(filt, scenario, steps, key):
+    """Smallest eigenvalue and largest asymmetry of P over one run of ``steps`` commands."""
+    long = replace(scenario, n_commands=steps, truth_substeps=1)
+    run = simulate_scenario(long, key)
+    result = eqx.filter_jit(lambda f, r: f.run(r, key=key))(filt, run)
+    return {
+        "steps": steps,
+        "min_eig": float(result.min_eig),
+        "max_asymmetry": float(result.max_asymmetry),
+    }
+
+
+def run(config: Config) -> BenchOutput:
+    scenario = scenario_for(config)
+    key = jax.random.key(config.seed)
+    k_runs, k_noise, k_dies, k_long = jax.random.split(key, 4)
+    run_keys = jax.random.split(k_runs, config.n_runs)
+    runs = jax.vmap(lambda k: simulate_scenario(scenario, k))(run_keys)
+    noise_keys = jax.random.split(k_noise, config.n_runs)
+    bank = filters(scenario, config)
+    results, scores = {}, {}
+    for name, filt in bank.items():
+        results[name] = _run_all(filt, runs, noise_keys)
+        scores[name] = {**_scores(results[name], runs), **_energy(name, filt, scenario)}
+    # Mismatched analog dies, each trimmed, each on a share of the runs.
+    nominal = bank["analog"]
+    dies = jax.vmap(lambda k: nominal.mismatch(k).trim(nominal))(
+        jax.random.split(k_dies, config.n_dies)
+    )
+    per_die = max(config.n_runs // config.n_dies, 1)
+    idx = jnp.arange(config.n_dies * per_die) % config.n_runs
+    die_runs = jax.tree.map(lambda a: a[idx].reshape(config.n_dies, per_die, *a.shape[1:]), runs)
+    die_keys = noise_keys[idx].reshape(config.n_dies, per_die)
+    die_results = eqx.filter_jit(
+        jax.vmap(lambda f, r, k: jax.vmap(lambda rr, kk: f.run(rr, key=kk))(r, k))
+    )(dies, die_runs, die_keys)
+    flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), die_results)
+    flat_runs = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), die_runs)
+    scores["analog_mismatch"] = {
+        **_scores(flat, flat_runs),
+        **_energy("analog", nominal, scenario),
+        "dies": config.n_dies,
+    }
+    lo, hi = chi2_interval(3, config.n_runs)
+    lo_nis, hi_nis = chi2_interval(1, int(np.sum(np.asarray(runs.measured))))
+    long = {}
+    for name, filt in bank.items():
+        steps = config.long_steps_analog if name == "analog" else config.long_steps
+        long[name] = long_run_min_eig(filt, scenario, steps, k_long)
+    scan = interval_scan(bank, scenario, run_keys, noise_keys, config)
+    headline = _headline(scores, scan)
+    data = {
+        "scenario": {
+            k: (list(v) if isinstance(v, tuple) else v) for k, v in scenario.__dict__.items()
+        },
+        "filters": scores,
+        "rmse_m": {k: v["rmse_m"] for k, v in scores.items()},
+        "nees": {k: v["nees"] for k, v in scores.items()},
+        "nis": {k: v["nis"] for k, v in scores.items()},
+        "nees_interval_95": [lo, hi],
+        "nis_interval_95": [lo_nis, hi_nis],
+        "energy_j_per_s": {k: v["energy_j_per_s"] for k, v in scores.items()},
+        "energy_j_per_update": {k: v["energy_j_per_update"] for k, v in scores.items()},
+        "positive_definite_long_run": long,
+        "by_measure_interval": scan,
+        "energy_preset": HEADLINE_PRESET,
+        "headline": headline,
+        "runs": config.n_runs,
+        # The span a position register must cover: max of the x and y ranges, mean over runs.
+        "position_full_scale_m": float(
+            jnp.mean(jnp.maximum(jnp.ptp(runs.truth[..., 0], -1), jnp.ptp(runs.truth[..., 1], -1)))
+        ),
+    }
+    return BenchOutput(
+        data=data,
+        tables=_tables(data),
+        figures={"ekf_tracks": lambda p: _plot(p, runs, results, scenario)},
+    )
+
+
+def _headline(scores, scan):
+    """The issue's target: analog RMSE within 1.5x of float at >= 10x less energy than the
+    16-bit fixed-point filter, on the bench scenario and over the interval scan."""
+    if "fixed_16" not in scores:
+        return {}
+    rmse_ratio = scores["analog"]["rmse_m"] / scores["float"]["rmse_m"]
+    rmse_ratio_mm = scores["analog_mismatch"]["rmse_m"] / scores["float"]["rmse_m"]
+    energy_ratio = scores["fixed_16"]["energy_j_per_s"] / scores["analog"]["energy_j_per_s"]
+    met = [int(m) for m, row in scan.items() if row.get("target_met")]
+    return {
+        "analog_rmse_over_float": rmse_ratio,
+        "analog_mismatch_rmse_over_float": rmse_ratio_mm,
+        "fixed_16_energy_over_analog": energy_ratio,
+        "target_met": bool(rmse_ratio <= RMSE_TARGET_RATIO and energy_ratio >= ENERGY_TARGET_RATIO),
+        "target_met_mismatch": bool(
+            rmse_ratio_mm <= RMSE_TARGET_RATIO and energy_ratio >= ENERGY_TARGET_RATIO
+        ),
+        "measure_every_meeting_target": met,
+    }
+
+
+def _tables(d):
+    lo, hi = d["nees_interval_95"]
+    rows = []
+    for name, s in d["filters"].items():
+        rows.append(
+            [
+                name,
+                s["rmse_m"],
+                s["nees"],
+                s["nis"],
+                s["min_eig"],
+                s["energy_j_per_update"],
+                s["energy_j_per_s"],
+            ]
+        )
+    main = Table(
+        f"EKF on {d['runs']} truth runs: position RMSE, consistency (NEES 95 % interval "
+        f"[{lo:.2f}, {hi:.2f}], 3 dof; NIS 1 dof), energy ({d['energy_preset']} "
+        "digital assumptions for both)",
+        ["filter", "RMSE (m)", "NEES", "NIS", "min eig P", "J / update", "J / s"],
+        rows,
+    )
+    long = Table(
+        "P over one long run: smallest eigenvalue and largest asymmetry",
+        ["filter", "steps", "min eigenvalue", "max |P - P'|"],
+        [
+            [n, v["steps"], v["min_eig"], v["max_asymmetry"]]
+            for n, v in d["positive_definite_long_run"].items()
+        ],
+    )
+    scan = Table(
+        "Against the measurement interval (same truth): RMSE and power, "
+        f"{d['energy_preset']} digital assumptions (datasheet preset in the last column)",
+        [
+            "commands per update",
+            "updates/s",
+            "RMSE float (m)",
+            "RMSE analog (m)",
+            "RMSE fixed_16 (m)",
+            "analog (W)",
+            "fixed_16 (W)",
+            "fixed_16 / analog",
+            "same, datasheet",
+        ],
+        [
+            [
+                m,
+                r["updates_per_s"],
+                r["float"]["rmse_m"],
+                r["analog"]["rmse_m"],
+                r["fixed_16"]["rmse_m"],
+                r["analog"]["energy_j_per_s"],
+                r["fixed_16"]["energy_j_per_s"],
+                r["fixed_16_energy_over_analog"],
+                r["fixed_16_energy_over_analog_datasheet"],
+            ]
+            for m, r in d["by_measure_interval"].items()
+            if "fixed_16" in r
+        ],
+    )
+    tables = [main, scan, long]
+    h = d["headline"]
+    if h:
+        tables.append(
+            Table(
+                "Target: analog RMSE within 1.5x of float at >= 10x less energy than fixed_16",
+                ["quantity", "measured", "target"],
+                [
+                    [
+                        "analog RMSE / float RMSE (nominal die)",
+                        h["analog_rmse_over_float"],
+                        "<= 1.5",
+                    ],
+                    [
+                        "analog RMSE / float RMSE (mismatched dies, trimmed)",
+                        h["analog_mismatch_rmse_over_float"],
+                        "<= 1.5",
+                    ],
+                    [
+                        "fixed_16 energy / analog energy (J/s)",
+                        h["fixed_16_energy_over_analog"],
+                        ">= 10",
+                    ],
+                ],
+            )
+        )
+    return tables
+
+
+def _ellipse(p2, n_sigma=2.0, n=60):
+    """Points of the n-sigma ellipse of a 2x2 covariance, (n, 2) offsets."""
+    w, v = np.linalg.eigh(np.asarray(p2))
+    t = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(t), np.sin(t)], -1)
+    return n_sigma * circle * np.sqrt(np.maximum(w, 0)) @ v.T
+
+
+def _plot(path, runs, results, scenario):
+    from matplotlib import pyplot as plt
+
+    fig, (ax, ax_err) = plt.subplots(1, 2, figsize=(12, 5))
+    truth = np.asarray(runs.truth[0])
+    ax.plot(truth[:, 0], truth[:, 1], "k-", lw=1.5, label="truth")
+    ax.plot(*scenario.beacon, "k*", ms=12, label="beacon")
+    styles = {"float": "C0", "analog": "C1", "fixed_16": "C2", "fixed_8": "C3"}
+    for name, color in styles.items():
+        if name not in results:
+            continue
+        x = np.asarray(results[name].x[0])
+        p = np.asarray(results[name].p[0])
+        ax.plot(x[:, 0], x[:, 1], "-", color=color, lw=1, label=name)
+        for k in range(0, len(x), max(len(x) // 10, 1)):
+            e = _ellipse(p[k, :2, :2]) + x[k, :2]
+            ax.plot(e[:, 0], e[:, 1], "-", color=color, lw=0.6, alpha=0.7)
+        err = np.sqrt(
+            np.mean(
+                np.sum((np.asarray(results[name].x) - np.asarray(runs.truth))[..., :2] ** 2, -1), 0
+            )
+        )
+        ax_err.semilogy(np.arange(len(err)) * scenario.dt, err, color=color, label=name)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("run 0 with 2-sigma position ellipses")
+    ax.legend(fontsize=8)
+    ax_err.set_xlabel("world time (s)")
+    ax_err.set_ylabel("RMS position error over runs (m)")
+    ax_err.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)

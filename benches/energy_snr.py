@@ -1,0 +1,325 @@
+"""The main table: energy against SNR, analog computer against fixed-point twin (thesis 5.4).
+
+``python -m benches`` runs this last: it takes the odometry and EKF benches' results of the
+same run (``NEEDS``) and puts them side by side with the fixed-point twin, measured here
+on the very command sequences the analog computer was scored on.
+
+Odometry: one computation is one command sequence of the odometry bench (K commands,
+K dt world seconds). Analog energy is V_DD x (bias currents counted from the blocks) x
+operation time (K dt / tau_scale); its SNR is the Monte Carlo under transient noise and
+mismatch (p50 over dies). Digital energy is K x the counted operations of one step under
+the thesis's assumptions (5 cycles an operation, 100 uA/MHz, 3 V) and an MSP430 data
+sheet; its SNR is measured on the same sequences. Both SNRs are position full scale over
+RMS position error (:func:`system.position_snr`), pooled over the sequences.
+
+EKF: one update cycle (the commands between two ranges and the update), energies from
+each filter's cost model as the EKF bench reports them; SNR = position full scale of the
+truth runs / position RMSE.
+
+The physical floor (drawn on the Pareto figure). An integrator's output is the charge Q
+its input current delivered. Charge arrives in electrons, independently (shot noise), so
+Q = N q carries sigma_Q = sqrt(N) q and SNR^2 = N = Q / q. That charge is drawn from the
+supply, E >= Q V_DD = q V_DD SNR^2 per integrated branch; the computer integrates three
+quantities (x, y, theta), so E_shot = 3 q V_DD SNR^2. The capacitor's own kT/C noise
+gives SNR^2 = C V_fs^2 / (k T): holding it needs C = k T SNR^2 / V_fs^2, charged to V_fs
+from V_DD at E = C V_fs V_DD = k T V_DD SNR^2 / V_fs per node, E_kTC = 3 k T V_DD SNR^2 /
+V_fs with V_fs the node's full-scale swing (1 V here). With V_fs = 1 V, k T / V_fs is
+q / 39: the shot-noise floor is the binding one. Both are bounds for any circuit that
+computes by integrating charge; real designs sit far above because of bias currents that
+carry no signal and of errors (model error, mismatch) that are not noise.
+"""
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import digital
+from analog._constants import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
+from benches import odometry as odometry_bench
+from benches._report import BenchOutput, Table
+from system import odometry_closed_form, position_snr
+
+NEEDS = ("odometry", "ekf")
+WORDS = (8, 12, 16, 24, 32)
+V_DD = odometry_bench.V_DD
+V_FULL_SCALE = 1.0  # V, node swing per unit (1 V per m, 1 V per turn)
+INTEGRATED_NODES = 3  # x, y, theta
+PRESETS = ("thesis", "datasheet")
+
+
+@dataclass(frozen=True)
+class Config:
+    words: tuple = WORDS
+
+    @classmethod
+    def full(cls):
+        return cls()
+
+    @classmethod
+    def quick(cls):
+        return cls()
+
+    @classmethod
+    def tiny(cls):
+        return cls(words=(8, 16))
+
+
+def floor_energy_j(snr, *, v_dd=V_DD, nodes=INTEGRATED_NODES, temperature_k=ROOM_TEMPERATURE):
+    """(shot-noise floor, kT/C floor) energy per computation at ``snr``, J (module doc)."""
+    snr2 = jnp.asarray(snr, dtype=float) ** 2
+    shot = nodes * ELECTRON_CHARGE * v_dd * snr2
+    ktc = nodes * BOLTZMANN * temperature_k * v_dd * snr2 / V_FULL_SCALE
+    return shot, ktc
+
+
+def digital_odometry(odometry_config, words):
+    """The fixed-point twin on the odometry bench's own command sequences: pooled SNR and
+    energy per computation (K steps) under each preset, by word length."""
+    u = odometry_bench.random_commands(
+        jax.random.split(jax.random.key(odometry_config.seed), 4)[0],
+        odometry_config.n_sequences,
+        odometry_config.n_commands,
+    )
+    dt = odometry_config.dt
+    refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
+    v_max = float(np.abs(np.asarray(digital.THESIS_MOTOR_MAP)[0]).sum())
+    out = {}
+    for word in words:
+        odo = digital.FixedPointOdometer.thesis(
+            word, dt=dt, position_range=v_max * odometry_config.n_commands * dt
+        )
+        traj = jax.vmap(lambda uu, o=odo: o.run(uu).trajectory)(u)
+        snr = 1.0 / jnp.sqrt(jnp.mean(1.0 / jax.vmap(position_snr)(traj, refs) ** 2))
+        arc = digital.cost_summary(odo.step_ops().path("arc"))
+        out[str(word)] = {
+            "snr": float(snr),
+            "energy_j": float(odometry_config.n_commands * arc["energy_j"]["thesis"]),
+            "energy_j_datasheet": float(odometry_config.n_commands * arc["energy_j"]["datasheet"]),
+            "ops_per_step": {k: v for k, v in arc["ops"].items() if v},
+            "cycles_per_step": arc["cycles"]["thesis"],
+        }
+    return out
+
+
+def energy_at_snr(points, snr):
+    """Energy the digital curve needs for ``snr``: log-log interpolation between word
+    lengths, the curve taken monotone (a longer word never needed for less SNR).
+
+    Returns (energy J, how: "interpolated" | "below the shortest word" | "beyond the
+    longest word")."""
+    snrs = np.maximum.accumulate(np.array([p[0] for p in points]))
+    energies = np.array([p[1] for p in points])
+    if snr <= snrs[0]:
+        return float(energies[0]), "below the shortest word"
+    if snr > snrs[-1]:
+        return float("nan"), "beyond the longest word"
+    i = int(np.searchsorted(snrs, snr))
+    lo, hi = np.log(snrs[i - 1]), np.log(snrs[i])
+    f = 0.0 if hi == lo else (np.log(snr) - lo) / (hi - lo)
+    e = np.exp((1 - f) * np.log(energies[i - 1]) + f * np.log(energies[i]))
+    return float(e), "interpolated"
+
+
+def _side(analog, digital_rows, key_energy="energy_j"):
+    points = [(v["snr"], v[key_energy]) for v in digital_rows.values()]
+    e_dig, how = energy_at_snr(points, analog["snr"])
+    return {
+        "analog": analog,
+        "digital": digital_rows,
+        "digital_energy_at_analog_snr_j": e_dig,
+        "digital_energy_at_analog_snr_how": how,
+        "energy_ratio_at_equal_snr": e_dig / analog["energy_j"],
+    }
+
+
+def odometry_section(odo_data, odo_config, words):
+    s, e = odo_data["snr"], odo_data["snr_by_energy_scale"]
+    design = e.get("1", next(iter(e.values())))
+    energy = odo_data["energy_j"]["this_run"]
+    analog = {
+        "energy_j": design["energy_j"],
+        "snr": design["snr_mismatch_trimmed"]["p50"],
+        "snr_nominal_die": design["snr_nominal"],
+        "snr_thesis_design_mismatch": s["thesis_mismatch"]["p50"],
+        "snr_thesis_design_nominal": s["thesis"],
+        "snr_tuned_nominal": s["tuned"],
+        "energy_j_thesis_design": energy,
+        "bias_current_count": odo_data["bias_current_count"],
+        "sum_bias_currents_a": float(np.sum(odo_data["bias_currents"])),
+        "v_dd": V_DD,
+        "operation_time_s": odo_data["operation_time_s"],
+        "design_area_factor": s["design_area_factor"],
+        "by_energy_scale": {
+            k: {"energy_j": v["energy_j"], "snr": v["snr_mismatch_trimmed"]["p50"]}
+            for k, v in e.items()
+        },
+    }
+    out = _side(analog, digital_odometry(odo_config, words))
+    out["datasheet_energy_ratio_at_equal_snr"] = _side(
+        analog, out["digital"], "energy_j_datasheet"
+    )["energy_ratio_at_equal_snr"]
+    return out
+
+
+def ekf_section(ekf_data):
+    fs = ekf_data["position_full_scale_m"]
+    f = ekf_data["filters"]
+    analog = {
+        "energy_j": f["analog"]["energy_j_per_update"],
+        "snr": fs / f["analog_mismatch"]["rmse_m"],
+        "snr_nominal_die": fs / f["analog"]["rmse_m"],
+        "rmse_m": f["analog_mismatch"]["rmse_m"],
+    }
+    rows = {
+        name.split("_")[1]: {
+            "snr": fs / v["rmse_m"],
+            "energy_j": v["energy_j_per_update"],
+            "energy_j_datasheet": v["energy_j_per_update_datasheet"],
+            "rmse_m": v["rmse_m"],
+        }
+        for name, v in f.items()
+        if name.startswith("fixed_")
+    }
+    out = _side(analog, rows)
+    out["float_snr"] = fs / f["float"]["rmse_m"]
+    out["position_full_scale_m"] = fs
+    return out
+
+
+def run(config: Config, inputs=None) -> BenchOutput:
+    """``inputs``: bench name -> {"config": ..., "data": ...} for every name in NEEDS."""
+    if inputs is None or any(n not in inputs for n in NEEDS):
+        raise ValueError(f"energy_snr needs the results of {NEEDS} from the same run")
+    odo = inputs["odometry"]
+    data = {
+        "odometry": odometry_section(odo["data"], odo["config"], config.words),
+        "ekf": ekf_section(inputs["ekf"]["data"]),
+        "thesis_quoted": {
+            "analog_energy_j": list(odometry_bench.THESIS_ENERGY_J),
+            "analog_snr_estimate": odometry_bench.THESIS_SNR_ESTIMATE,
+            "analog_snr_specification": odometry_bench.THESIS_SNR_SPEC,
+            "digital_energy_j_per_step": 35e-9,
+            "digital_snr_8_bit": 256.0,
+            "bias_current_count": odometry_bench.THESIS_BIAS_COUNT,
+        },
+    }
+    return BenchOutput(
+        data=data, tables=_tables(data), figures={"pareto": lambda p: _plot(p, data)}
+    )
+
+
+def _tables(d):
+    o, q = d["odometry"], d["thesis_quoted"]
+    a = o["analog"]
+    rows = [
+        [
+            f"analog, tuned, {a['design_area_factor']:g}x area, trimmed (noise + mismatch p50)",
+            a["energy_j"],
+            a["snr"],
+            f"{a['bias_current_count']} currents, {a['sum_bias_currents_a']:.3g} A, "
+            f"{a['v_dd']:g} V, {a['operation_time_s']:.3g} s",
+            f"{q['analog_energy_j'][0]:.3g}-{q['analog_energy_j'][1]:.3g} J, "
+            f"{q['analog_snr_estimate']:g}:1 estimate, {q['analog_snr_specification']:g}:1 spec",
+        ],
+        [
+            "analog, thesis blocks (noise + mismatch p50)",
+            a["energy_j_thesis_design"],
+            a["snr_thesis_design_mismatch"],
+            "nominal die: " + f"{a['snr_thesis_design_nominal']:.3g}",
+            "",
+        ],
+    ]
+    for bits, v in o["digital"].items():
+        rows.append(
+            [
+                f"fixed point, {bits} bits (thesis assumptions; datasheet "
+                f"{v['energy_j_datasheet']:.3g} J)",
+                v["energy_j"],
+                v["snr"],
+                f"{v['cycles_per_step']:g} cycles/step, ops/step {v['ops_per_step']}",
+                f"{q['digital_energy_j_per_step']:.3g} J/step, 256:1 at 8 bits"
+                if bits == "8"
+                else "",
+            ]
+        )
+    odo_table = Table(
+        "Energy per odometry computation vs measured SNR (one command sequence)",
+        ["computer", "energy (J)", "SNR", "how", "thesis (quoted)"],
+        rows,
+    )
+    e = d["ekf"]
+    ekf_rows = [
+        [
+            "analog (mismatched dies, trimmed)",
+            e["analog"]["energy_j"],
+            e["analog"]["snr"],
+            e["analog"]["rmse_m"],
+        ]
+    ]
+    ekf_rows += [
+        [f"fixed point, {b} bits", v["energy_j"], v["snr"], v["rmse_m"]]
+        for b, v in e["digital"].items()
+    ]
+    ekf_table = Table(
+        f"Energy per EKF update cycle vs SNR (position full scale {e['position_full_scale_m']:.3g}"
+        f" m / RMSE; float64 filter SNR {e['float_snr']:.3g})",
+        ["filter", "energy (J)", "SNR", "RMSE (m)"],
+        ekf_rows,
+    )
+    head = Table(
+        "Headline: digital energy at the analog computer's measured SNR / analog energy",
+        [
+            "computation",
+            "analog SNR",
+            "analog energy (J)",
+            "digital energy at that SNR (J)",
+            "ratio (thesis assumptions)",
+            "how",
+        ],
+        [
+            [
+                name,
+                s["analog"]["snr"],
+                s["analog"]["energy_j"],
+                s["digital_energy_at_analog_snr_j"],
+                s["energy_ratio_at_equal_snr"],
+                s["digital_energy_at_analog_snr_how"],
+            ]
+            for name, s in (("odometry", o), ("EKF update", e))
+        ],
+    )
+    return [odo_table, ekf_table, head]
+
+
+def _plot(path, d):
+    from matplotlib import pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12, 5))
+    for ax, name in zip(axes, ("odometry", "ekf"), strict=True):
+        s = d[name]
+        dig = s["digital"]
+        ax.loglog(
+            [v["snr"] for v in dig.values()],
+            [v["energy_j"] for v in dig.values()],
+            "s-",
+            label="fixed point (thesis assumptions)",
+        )
+        for bits, v in dig.items():
+            ax.annotate(f"{bits} b", (v["snr"], v["energy_j"]), fontsize=7)
+        if name == "odometry":
+            pts = s["analog"]["by_energy_scale"].values()
+            ax.loglog([p["snr"] for p in pts], [p["energy_j"] for p in pts], "o-", label="analog")
+        else:
+            ax.loglog([s["analog"]["snr"]], [s["analog"]["energy_j"]], "o", label="analog")
+        snr = np.logspace(0, 6, 50)
+        shot, ktc = floor_energy_j(snr)
+        ax.loglog(snr, shot, "k--", label="shot-noise floor 3 q V_DD SNR²")
+        ax.loglog(snr, ktc, "k:", label="kT/C floor 3 kT V_DD SNR² / V_fs")
+        ax.set_xlabel("SNR (position full scale / RMS error)")
+        ax.set_ylabel("energy (J)")
+        ax.set_title("per odometry computation" if name == "odometry" else "per EKF update")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
