@@ -155,9 +155,18 @@ def test_p_symmetric_and_positive_definite(filt, runs):
 
 @pytest.mark.slow
 def test_p_positive_definite_long_run():
-    sc = Scenario(n_commands=12_500)  # 1e5 circuit steps at 8 per command
-    f = AnalogEKF.from_scenario(sc, n_substeps=8)
-    res = f.run(simulate(sc, jax.random.key(5)))
+    # 1e5 circuit steps (12 500 commands at 8 substeps). Each random command is followed by
+    # its negative, which retraces the arc, so the robot stays within the x, y nodes' range
+    # (+-2.5 m) and P within its design full scale: the claim is PD while in range (out of
+    # range the converters clip P entries independently, which can make it indefinite).
+    sc = Scenario(n_commands=12_500)
+    # Full scales 4x the default ones: over 12 500 commands P_tt has rare excursions past
+    # 0.1 rad^2 (which clip at the default scale).
+    f = AnalogEKF.from_scenario(sc, n_substeps=8, p_pos=0.02, p_theta=0.4)
+    half = jax.random.uniform(jax.random.key(9), (sc.n_commands // 2, 2), minval=-1, maxval=1)
+    u = jnp.stack([half, -half], axis=1).reshape(-1, 2)
+    res, diag = f.run_diagnosed(simulate(sc, jax.random.key(5), u=u))
+    assert int(diag.railed) == 0 and int(diag.clipped) == 0 and int(diag.cov_railed) == 0
     assert float(res.min_eig) > 0
 
 
