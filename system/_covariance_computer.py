@@ -26,7 +26,7 @@ range whenever its two diagonal nodes are. x and y share one scale because the h
 arbitrary (the P ellipse turns with the robot); that also lets Pxy's two products sum on
 one wire. The nodes only the ADC reads (xx, xy, yy) swing ``span_read`` volts; the nodes a
 transconductor reads (xt, yt, tt) swing only ``span_gm`` volts, because a differential
-pair is linear over a few U_T / kappa only (tanh compression 1 % at 50 mV, 9 % at 100 mV
+pair is linear over a few U_T / kappa only (tanh compression 2.5 % at 50 mV, 9 % at 100 mV
 for the degenerated pair). Each capacitor is sized (6.1) so the A P mirror ratio is the
 entry's coefficient (2 or 1); the Q mirrors are then whatever ratio the noise level needs.
 
