@@ -299,15 +299,24 @@ def _build_grad(odometer, u, dt, pool):
 def _measure_grad(fwd_job, grad_job, odometer, steps, min_run_s):
     params = eqx.partition(odometer, eqx.is_array)[0]
     (fwd, fwd_compile), (grad, grad_compile) = fwd_job.result(), grad_job.result()
-    _, t_fwd, fwd_reps, _ = time_calls(lambda: fwd(params), min_run_s)
-    _, t_grad, grad_reps, _ = time_calls(lambda: grad(params), min_run_s)
+    calls = (lambda: fwd(params), lambda: grad(params))
+    for call in calls:
+        jax.block_until_ready(call())
+    # Forward and gradient alternate, so a change of machine load hits both alike.
+    times = ([], [])
+    while not times[0] or sum(times[0]) + sum(times[1]) < 2 * min_run_s:
+        for call, t in zip(calls, times, strict=True):
+            t0 = time.perf_counter()
+            jax.block_until_ready(call())
+            t.append(time.perf_counter() - t0)
+    t_fwd, t_grad = (float(np.median(t)) for t in times)
     return {
         "steps": steps,
         "forward_compile_s": fwd_compile,
         "grad_compile_s": grad_compile,
         "forward_s": t_fwd,
         "grad_s": t_grad,
-        "reps": [fwd_reps, grad_reps],
+        "reps": len(times[0]),
         "grad_over_forward": t_grad / t_fwd,
     }
 
