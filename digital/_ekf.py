@@ -69,6 +69,7 @@ from digital._qformat import QFormat
 from digital._rounding import as_overflow, as_rounding
 
 WORD_BITS_RANGE = (8, 32)
+MIN_NOISE_LSB = 4.0  # the range noise must span this many LSB (resolves_noise)
 MAX_HALF_ANGLE = 1.0  # rad: |omega| T / 2 above it needs a longer series than is kept
 _P_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the 6 unique entries of P
 
@@ -644,6 +645,28 @@ class FixedPointEKF(eqx.Module):
             nonpositive_diag=jnp.sum(jnp.any(diag <= 0, axis=-1), dtype=jnp.int64),
             not_pd=jnp.sum(eigs <= 0, dtype=jnp.int64),
         )
+
+    # -- resolution ---------------------------------------------------------------------
+
+    def resolution(self):
+        """How many LSB the sensor noise spans in the words that carry it (a plain dict):
+        ``range_lsb`` sigma_range in the range word, ``variance_lsb_p`` and
+        ``variance_lsb_s`` R~ in the P and S words. Rounding, unlike overflow, raises no
+        flag as it happens; where the noise spans only a few LSB the filter cannot
+        weigh a measurement, whatever the counts say (:attr:`resolves_noise`)."""
+        f = self.formats
+        r_tilde = float(self.sigma_range) ** 2 / self.lam**2
+        return {
+            "range_lsb": float(self.sigma_range) / f.rel.lsb,
+            "variance_lsb_p": r_tilde / f.cov.lsb,
+            "variance_lsb_s": r_tilde / f.s.lsb,
+        }
+
+    @property
+    def resolves_noise(self):
+        """True where every entry of :meth:`resolution` is at least ``MIN_NOISE_LSB``: a
+        static flag, False for words too short to hold the range noise."""
+        return min(self.resolution().values()) >= MIN_NOISE_LSB
 
     # -- cost ---------------------------------------------------------------------------
 

@@ -220,11 +220,21 @@ def test_8_bits_reports_overflow_and_lost_definiteness(results, references):
     assert np.all(np.isfinite(np.asarray(res.x)))
     pos = np.asarray(res.x[..., :2])
     assert filt.formats.pos.min_value <= pos.min() and pos.max() <= filt.formats.pos.max_value
-    # where it departs from float by more than ten position LSB, a flag has been raised
-    err = np.max(np.abs(pos - references[0][..., :2]), axis=-1)
-    first_bad = np.argmax(err > 10 * filt.formats.pos.lsb, axis=1)
-    first_flag = np.argmax(np.cumsum(np.asarray(res.overflows), axis=1) > 0, axis=1) + 1
-    assert np.all(first_flag <= first_bad), (first_flag, first_bad)
+    # and the filter says so before it runs: its words cannot hold the range noise
+    assert not filt.resolves_noise
+    assert filt.resolution()["variance_lsb_p"] < 1.0
+    # flags come early, not only once the run has gone wrong: within the first 30 commands
+    first_flag = np.argmax(np.cumsum(np.asarray(res.overflows), axis=1) > 0, axis=1)
+    assert np.all(first_flag < 30), first_flag
+
+
+def test_noise_resolution_flag():
+    res = {16: FixedPointEKF.from_scenario(SCENARIO, 16).resolution()}
+    # R~ = (2.7 mm / 62.5 mm)^2 = 1.87e-3 against the P word's LSB 2**-(w-2)
+    assert_close(res[16]["variance_lsb_p"], (0.0027 / 0.0625) ** 2 * 2**14, rtol=1e-12)
+    assert_close(res[16]["range_lsb"], 0.0027 * 2**12, rtol=1e-12)  # range word sQ4.12
+    resolved = {w: FixedPointEKF.from_scenario(SCENARIO, w).resolves_noise for w in (12, 16)}
+    assert resolved == {12: False, 16: True}
 
 
 def test_errors_shrink_as_words_grow(results, references, long16):
