@@ -19,16 +19,19 @@ import numpy as np
 from benches._report import BenchOutput, Table
 from digital._ekf import FixedPointEKF
 from system import (
+    AnalogEKF,
+    AnalogOdometer,
     DiscreteEKF,
     HybridEKF,
     Scenario,
     chi2_interval,
+    compensate_residual,
     nees,
     nis,
     position_rmse,
+    scaled_area,
     simulate_scenario,
 )
-from system._analog_ekf import AnalogEKF
 
 PRESETS = ("thesis", "datasheet")  # digital energy models, both filters priced alike
 HEADLINE_PRESET = "thesis"  # the thesis's own assumptions (5 cycles/op, 100 uA/MHz, 3 V)
@@ -45,6 +48,8 @@ class Config:
     long_steps: int = 100_000  # the positive-definiteness run, float and fixed point
     long_steps_analog: int = 20_000
     measure_every: tuple = (1, 2, 4, 8)  # the measurement-interval scan (commands)
+    design_area: float = 16.0  # the analog odometer's shaper/multiplier area factor
+    n_substeps: int = 8  # analog circuit steps per command
     seed: int = 1
 
     @classmethod
@@ -80,12 +85,21 @@ def scenario_for(config):
     return Scenario(n_commands=config.n_commands)
 
 
+def analog_odometer(scenario, config):
+    """The odometer of the analog filter: the odometry bench's design point (thesis blocks,
+    residual-compensated thresholds, ``design_area`` x shaper and multiplier area; the
+    area costs no energy)."""
+    o = AnalogOdometer.thesis(scenario.motor_map, n_substeps=config.n_substeps)
+    return compensate_residual(scaled_area(o, config.design_area))
+
+
 def filters(scenario, config):
     """Name -> filter, every one built from the same scenario."""
+    analog = AnalogEKF.from_scenario(scenario, odometer=analog_odometer(scenario, config))
     out = {
         "float": HybridEKF.from_scenario(scenario),
         "float_discrete": DiscreteEKF.from_scenario(scenario),
-        "analog": AnalogEKF.from_scenario(scenario).replace(digital_preset=HEADLINE_PRESET),
+        "analog": analog.replace(digital_preset=HEADLINE_PRESET),
     }
     for bits in config.word_bits:
         out[f"fixed_{bits}"] = FixedPointEKF.from_scenario(scenario, word_bits=bits)

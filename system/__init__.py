@@ -6,6 +6,7 @@ Importing it turns on float64 in JAX (through :mod:`analog`).
 """
 
 import analog  # noqa: F401  (float64 on)
+from system._analog_ekf import AnalogDiagnostics, AnalogEKF
 from system._calibration import (
     calibrate_dies,
     compensate_residual,
@@ -14,6 +15,7 @@ from system._calibration import (
     scaled_energy,
     trim_die,
 )
+from system._covariance_computer import CovarianceComputer
 from system._ekf import DiscreteEKF, HybridEKF
 from system._estimate import EKFResult, chi2_interval, nees, nis, position_rmse
 from system._kinematics import (
@@ -43,7 +45,10 @@ __all__ = [
     "SENSOR_RESOLUTION_M",
     "THESIS_DT",
     "THESIS_MOTOR_MAP",
+    "AnalogDiagnostics",
+    "AnalogEKF",
     "AnalogOdometer",
+    "CovarianceComputer",
     "DiscreteEKF",
     "EKFResult",
     "HybridEKF",

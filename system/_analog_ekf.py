@@ -39,10 +39,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import analog
 import digital
 from analog._block import field_array
 from analog._checks import check_positive_finite, concrete
+from system._calibration import trim_die
 from system._covariance_computer import CovarianceComputer
 from system._estimate import EKFResult
 from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands
@@ -190,43 +190,21 @@ class AnalogEKF(eqx.Module):
         )
 
     def trim(self, nominal=None):
-        """A die after a per-chip calibration, each step one measurement a designer would do:
+        """A die after a per-chip calibration, each step a measurement a designer would do:
 
         - covariance computer: every multiplier's output offset at zero input cancelled,
           each transconductor's reference moved to its zero-output point;
-        - odometer, with ``nominal`` (the design this die was drawn from): the motor map's
-          mirror ratios re-set so that the converters' gains give the nominal C (the
-          robot's motor calibration, thesis ch. 4, measures it anyway), each shaper's tails
-          re-set by least squares (:func:`analog.trim_tail_currents`), each multiplier's
-          output offset cancelled, and then each rate chain's gain (shaper into
-          multiplier) set to the nominal one at one point (cos at theta = 0, sin at
-          pi / 2, half-range v current) through the multiplier's i_x.
+        - odometer, with ``nominal`` (the design this die was drawn from):
+          :func:`system.trim_die` (motor-map ratios from the converters' gains, shaper
+          tails by least squares, each multiplier's offsets and gain fitted on its static
+          map).
 
         Pure JAX: ``vmap`` over dies (``nominal`` unbatched).
         """
         out = eqx.tree_at(lambda f: f.covariance, self, self.covariance.trim())
         if nominal is None:
             return out
-        o, n = out.odometer, nominal.odometer
-        gains = jnp.stack([c(1.0) - c(0.0) for c in (o.converter_left, o.converter_right)])
-        nominal_gains = jnp.stack([c(1.0) - c(0.0) for c in (n.converter_left, n.converter_right)])
-        for name in ("motor_map_v", "motor_map_omega"):
-            ratio = getattr(n, name).ratio * nominal_gains / gains
-            o = eqx.tree_at(lambda d, k=name: getattr(d, k).ratio, o, ratio)
-        o = eqx.tree_at(
-            lambda d: (d.sine, d.cosine),
-            o,
-            (analog.trim_tail_currents(o.sine), analog.trim_tail_currents(o.cosine)),
-        )
-        for name, shaper, theta in (("mult_x", "cosine", 0.0), ("mult_y", "sine", jnp.pi / 2)):
-            m = getattr(o, name)
-            m = m.replace(i_offset_out=m.i_offset_out - m(0.0, 0.0))
-            i_v = 0.5 * getattr(n, name).i_y
-            want = getattr(n, name)(getattr(n, shaper).of_angle(theta), i_v)
-            got = m(getattr(o, shaper).of_angle(theta), i_v)
-            m = m.replace(i_x=m.i_x * got / want)  # the output scales as 1 / i_x
-            o = eqx.tree_at(lambda d, k=name: getattr(d, k), o, m)
-        return eqx.tree_at(lambda f: f.odometer, out, o)
+        return eqx.tree_at(lambda f: f.odometer, out, trim_die(out.odometer, nominal.odometer))
 
     # -- energy ---------------------------------------------------------------------------
 

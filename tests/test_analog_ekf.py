@@ -261,8 +261,9 @@ def test_trim_cancels_offsets_and_leaves_the_nominal_design_alone(filt, key):
     leaves = zip(jax.tree.leaves(same), jax.tree.leaves(filt), strict=True)
     # The nominal design has no offsets and nominal gains: trimming it is the identity, up
     # to the least-squares tail fit (its residual is the shapers' 2 % model error, so the
-    # tails move by under 2 %).
-    assert all(np.allclose(np.asarray(a), np.asarray(b), rtol=2e-2, atol=0) for a, b in leaves)
+    # tails move by under 2 %); offsets that were 0 stay below 1 pA (the multiplier fit
+    # of an ideal cell moves them only by its leakage floor's curvature).
+    assert all(np.allclose(np.asarray(a), np.asarray(b), rtol=2e-2, atol=1e-12) for a, b in leaves)
     die = filt.mismatch(key)
     trimmed = die.trim(filt)
     zero = jnp.zeros(6)
@@ -274,12 +275,17 @@ def test_trim_cancels_offsets_and_leaves_the_nominal_design_alone(filt, key):
     assert_close(
         gm(trimmed.covariance.v_zero[jnp.array([2, 4, 5])], gm_ref(trimmed)), 0.0, atol=1e-20
     )
-    m_x, n_x = trimmed.odometer.mult_x, filt.odometer.mult_x
-    i_cos, i_v = trimmed.odometer.cosine.of_angle(0.0), 0.5 * n_x.i_y
-    want = n_x(filt.odometer.cosine.of_angle(0.0), i_v)
-    # One step of the gain trim: the output goes as 1 / i_x only to first order (the cell's
-    # compression moves with i_x too), so under 1 % is left (an 8 % spread before).
-    assert_close(m_x(i_cos, i_v), want, rtol=1e-2)
+    # The odometer is trimmed as the odometry computer's dies are (system.trim_die): its
+    # rate chain (shaper into multiplier) moves towards the nominal one over the range.
+    n_x = filt.odometer.mult_x
+    theta = jnp.linspace(-jnp.pi, jnp.pi, 9)
+    i_v = jnp.linspace(-0.6, 0.6, 5)[:, None] * n_x.i_y
+    want = n_x(filt.odometer.cosine.of_angle(theta), i_v)
+
+    def err(o):
+        return float(jnp.sqrt(jnp.mean((o.mult_x(o.cosine.of_angle(theta), i_v) - want) ** 2)))
+
+    assert err(trimmed.odometer) < 0.5 * err(die.odometer)
 
 
 def gm_ref(f):

@@ -5,8 +5,7 @@ from conftest import assert_close
 
 from benches import ekf as bench
 from digital._ekf import FixedPointEKF
-from system import Scenario
-from system._analog_ekf import AnalogEKF
+from system import AnalogEKF, Scenario
 
 SCENARIO = Scenario(n_commands=10, measure_every=2)
 
