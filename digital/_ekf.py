@@ -316,6 +316,11 @@ class FixedPointEKF(eqx.Module):
             step_max * alpha["alpha2"],
             float(np.abs(wt).max()),
         )
+        if float(np.sum(wt**2)) >= 1.0:
+            raise ValueError(
+                f"std_max = {std_max} must exceed one command's heading noise "
+                f"sqrt(T M_ww) = {math.sqrt(float(np.sum(wt**2))) * tau:g} rad"
+            )
         r_tilde = sig_r**2 / lam**2
         cov = QFormat(w, w - 2)
         rel_max = 1.5 * math.sqrt(2.0) * position_range  # |d| <= |p| + |b| <= 1.5 range

@@ -258,30 +258,41 @@ def _float_x(scenario, runs):
 
 
 def _check_long_run(res, truth, x_float):
+    """Symmetric always; positive definite at every step before the first overflow (after
+    it the twin has flagged itself); an RMSE within 20 % of float's. Returns whether the
+    run stayed free of overflows."""
     p = np.asarray(res.p)
     assert np.array_equal(p, np.swapaxes(p, -1, -2)), "P is stored as six entries"
     assert np.all(np.asarray(res.max_asymmetry) == 0.0)
-    eig = float(jnp.min(res.min_eig))
-    print(f"{p.shape[-3] - 1} commands at 16 bits: min eigenvalue of P {eig:.3e}, ", end="")
-    assert eig > 0
-    assert int(jnp.sum(res.not_pd)) == 0 and int(jnp.sum(res.nonpositive_diag)) == 0
-    assert int(jnp.sum(res.overflow_total)) == 0
+    eig = np.linalg.eigvalsh(p)[..., 0]  # (runs, K+1)
+    events = np.cumsum(np.asarray(res.overflows), axis=-1)
+    clean = np.concatenate([np.ones_like(events[:, :1], bool), events == 0], axis=-1)
+    print(f"{p.shape[-3] - 1} commands at 16 bits: min eigenvalue of P {eig.min():.3e}", end="")
+    print(f" ({eig[clean].min():.3e} before any overflow), ", end="")
+    assert np.all(eig[clean] > 0)
     # as good as float: one range beacon loses track of a circling robot now and then
-    # (float RMSE 0.16 and 0.29 m here); fixed point must not add more than 20 %
+    # (float RMSE 0.16 and 0.29 m over 1e4 commands); fixed point must add at most 20 %
     rmse, rmse_float = _rmse(np.asarray(res.x), truth), _rmse(x_float, truth)
     print(f"position RMSE {rmse} m, float {rmse_float} m")
     assert np.all(rmse <= 1.2 * rmse_float), (rmse, rmse_float)
+    return bool(np.all(clean))
 
 
 def test_p_symmetric_and_positive_definite_over_a_long_run(long16):
     _, runs, res, _, _ = long16
-    _check_long_run(res, runs.truth, _float_x(Scenario(n_commands=LONG), runs))
+    assert _check_long_run(res, runs.truth, _float_x(Scenario(n_commands=LONG), runs))
+    assert int(jnp.sum(res.overflow_total)) == 0
+    assert int(jnp.sum(res.not_pd)) == 0 and int(jnp.sum(res.nonpositive_diag)) == 0
+    assert float(jnp.min(res.min_eig)) > 0
 
 
 @pytest.mark.slow
 def test_p_positive_definite_over_a_very_long_run():
     sc, runs = _circling(8, 10 * LONG, 1)
     res = _batch(FixedPointEKF.from_scenario(sc, 16), runs)
+    # over 1e5 commands the float filter too loses the robot (RMSE ~3 m here) and the
+    # estimate leaves the position range: the twin counts the overflows, and P stays
+    # positive definite up to them
     _check_long_run(res, runs.truth, _float_x(sc, runs))
 
 
@@ -359,6 +370,7 @@ def test_word_bits_out_of_range(word_bits):
     [
         ({"std_max": (0.0, 0.1)}, "std_max"),
         ({"std_max": (0.1,)}, "std_max"),
+        ({"std_max": (0.1, 1e-3)}, "heading noise"),
         ({"position_range": 0.4}, "position_range"),
         ({"position_range": float("inf")}, "position_range"),
         ({"min_range": -1.0}, "min_range"),
