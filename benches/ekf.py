@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benches._report import BenchOutput, Table
-from digital._ekf import FixedPointEKF
+from digital import FixedPointEKF
 from system import (
     AnalogEKF,
     AnalogOdometer,

@@ -77,7 +77,7 @@ def floor_energy_j(snr, *, v_dd=V_DD, nodes=INTEGRATED_NODES, temperature_k=ROOM
 def digital_odometry(odometry_config, words):
     """The fixed-point twin on the odometry bench's own command sequences: pooled SNR and
     energy per computation (K steps) under each preset, by word length."""
-    u = odometry_bench.random_commands(
+    u = odometry_bench.command_sequences(
         jax.random.split(jax.random.key(odometry_config.seed), 4)[0],
         odometry_config.n_sequences,
         odometry_config.n_commands,

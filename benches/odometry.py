@@ -5,7 +5,6 @@ SNR = position full scale / RMS position error (the definition of :func:`positio
 shared with the fixed-point twin), over random piecewise-constant command sequences.
 """
 
-import time
 from dataclasses import dataclass
 
 import equinox as eqx
@@ -14,16 +13,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from analog import fit, tune_shaper
+from benches import throughput as tp
 from benches._report import BenchOutput, Table
 from system import AnalogOdometer, odometry_closed_form, position_snr
 from system._calibration import (
+    calibrate_dies,
     compensate_residual,
     scaled_area,
     scaled_currents,
     scaled_energy,
     trim_die,
 )
-from system._reference import simulate_scipy
+from system._montecarlo import command_sequences, monte_carlo
 
 V_DD = 5.0  # V (thesis 6.3.1)
 THESIS_BIAS_COUNT = 14  # Table 5.1
@@ -43,6 +44,9 @@ class Config:
     current_scales: tuple = (0.1, 1.0, 10.0)  # currents at fixed capacitance
     design_area: float = 16.0  # shaper/multiplier area factor of the design point
     substep_counts: tuple = (4, 8, 16, 32)  # convergence of the time stepping
+    calibration_dies: int = 8  # per-die gradient calibration of the design point (0: off)
+    calibration_sequences: int = 4  # calibration commands, drawn apart from the test ones
+    calibration_steps: int = 8
     tune_dies: int = 2  # noise draws of the end-to-end loss
     tune_steps: int = 10
     throughput_instances: tuple = (1, 1000)
@@ -63,6 +67,7 @@ class Config:
             energy_scales=(0.01, 1.0),
             current_scales=(0.1, 10.0),
             substep_counts=(8, 16),
+            calibration_dies=0,
             tune_dies=2,
             tune_steps=0,  # block-level tuning only: the end-to-end compile is minutes
             throughput_instances=(1, 100),
@@ -80,29 +85,15 @@ class Config:
             energy_scales=(1.0,),
             current_scales=(10.0,),
             substep_counts=(4,),
+            calibration_dies=2,
+            calibration_sequences=1,
+            calibration_steps=1,
             tune_dies=1,
             tune_steps=0,
             throughput_instances=(2,),
             grad_dies=2,
             scipy_sequences=1,
         )
-
-
-def random_commands(key, n_sequences, n_commands):
-    """Duty cycles uniform in [-1, 1], (n_sequences, n_commands, 2)."""
-    return jax.random.uniform(key, (n_sequences, n_commands, 2), minval=-1.0, maxval=1.0)
-
-
-@eqx.filter_jit
-def _poses(odometer, u, dt, keys):
-    """(dies, sequences, K+1, 3) poses; ``odometer`` batched over dies, keys per die."""
-
-    def die(o, k):
-        return jax.vmap(lambda uu, j: o.simulate(uu, dt, key=jax.random.fold_in(k, j)).pose)(
-            u, jnp.arange(u.shape[0])
-        )
-
-    return jax.vmap(die)(odometer, keys)
 
 
 def snr_of(poses, refs):
@@ -137,7 +128,7 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
 
     def loss(m):
         batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (config.tune_dies, *jnp.shape(x))), m)
-        err = _poses(batch, u, dt, keys)[..., :2] - refs[None, :, :, :2]
+        err = monte_carlo(batch, u, dt, keys)[..., :2] - refs[None, :, :, :2]
         return jnp.mean(err**2) / jnp.mean(refs[..., :2] ** 2)
 
     def where(m):
@@ -163,37 +154,25 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
     return result.model, result
 
 
-def _seconds(f, *args, reps=3):
-    """Mean wall time of ``f(*args)`` after one warm-up call (compile apart), s."""
-    jax.block_until_ready(f(*args))
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        jax.block_until_ready(f(*args))
-    return (time.perf_counter() - t0) / reps
-
-
-def grad_cost(odometer, u, dt):
-    """Forward and gradient time of the mean squared trajectory error over sequences ``u``
-    (S, K, 2); ``odometer`` a single die or batched over dies (then the loss is summed over
-    dies, as in a per-die calibration). Gradient with respect to every block parameter."""
-    refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
-    batched = jnp.ndim(odometer.volts_per_m) > 0
-
-    def one(o):
-        poses = jax.vmap(lambda uu: o.simulate(uu, dt).pose)(u)
-        return jnp.mean((poses - refs) ** 2)
-
-    def loss(o):
-        return jnp.sum(jax.vmap(one)(o)) if batched else one(o)
-
-    t_fwd = _seconds(eqx.filter_jit(loss), odometer)
-    t_grad = _seconds(eqx.filter_jit(jax.grad(loss)), odometer)
-    n = (jnp.shape(odometer.volts_per_m) or (1,))[0]
+def calibrated_snr(design, u, refs, die_keys, config):
+    """Per-die gradient calibration (:func:`system.calibrate_dies`) of the first
+    ``calibration_dies`` trimmed dies on their own calibration commands (not the test
+    sequences), and their SNR on the test sequences before and after."""
+    keys = die_keys[: config.calibration_dies]
+    dies = jax.vmap(lambda k: trim_die(design.mismatch(k), design))(keys)
+    u_cal = command_sequences(
+        jax.random.key(config.seed + 1), config.calibration_sequences, config.n_commands
+    )
+    calibrated, result = calibrate_dies(dies, u_cal, config.dt, steps=config.calibration_steps)
+    before = snr_of(monte_carlo(dies, u, config.dt, keys), refs)
+    after = snr_of(monte_carlo(calibrated, u, config.dt, keys), refs)
     return {
-        "instances": int(n) * u.shape[0],
-        "forward_s": t_fwd,
-        "grad_s": t_grad,
-        "grad_over_forward": t_grad / t_fwd,
+        "dies": config.calibration_dies,
+        "steps": config.calibration_steps,
+        "calibration_sequences": config.calibration_sequences,
+        "trimmed": _stats(before),
+        "calibrated": _stats(after),
+        "calibration_loss_history": result.history.tolist(),
     }
 
 
@@ -218,69 +197,49 @@ def step_convergence(odometer, u, config):
 
 
 def throughput(odometer, u, dt, config):
-    """Instance-steps (commands) per second of the batched JAX simulation, compile apart,
-    against scipy's solve_ivp on the same circuit equations; grad over forward."""
-    out = {"by_instances": {}}
-    for n in config.throughput_instances:
-        keys = jax.random.split(jax.random.key(n), n)
-        dies = jax.vmap(lambda k: odometer.mismatch(k))(keys)
-        batch = jnp.broadcast_to(u[0], (1, *u[0].shape))
-        t0 = time.perf_counter()
-        _poses(dies, batch, dt, keys).block_until_ready()
-        compile_s = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        _poses(dies, batch, dt, keys).block_until_ready()
-        run_s = time.perf_counter() - t0
-        out["by_instances"][str(n)] = {
-            "compile_s": compile_s,
-            "run_s": run_s,
-            "instance_steps_per_s": n * u.shape[1] / run_s,
-        }
-    best = max(v["instance_steps_per_s"] for v in out["by_instances"].values())
-    t0 = time.perf_counter()
-    for s in range(config.scipy_sequences):
-        simulate_scipy(odometer, u[s], dt)
-    scipy_rate = config.scipy_sequences * u.shape[1] / (time.perf_counter() - t0)
+    """The headline cost figures of the odometry computer (the scaling study is the
+    throughput bench's): instance-steps (commands) per second of the batched simulation,
+    compile apart, against scipy's solve_ivp on the same circuit equations in the same run;
+    gradient over forward time for one sequence and for a batch of dies x sequences."""
+    die_keys = jax.random.split(jax.random.key(2), max(config.throughput_instances))
+    points = [(n, int(u.shape[1])) for n in config.throughput_instances]
+    measured = tp.scaling(odometer, die_keys, u[:1], dt, points)
+    scipy = tp.scipy_rate(odometer, u[: config.scipy_sequences], dt)
+    dies = tp.draw_dies(odometer, jax.random.split(jax.random.key(1), config.grad_dies))
     grads = {
-        "single": grad_cost(odometer, u[:1], dt),
-        "batched": grad_cost(
-            jax.vmap(lambda k: odometer.mismatch(k))(
-                jax.random.split(jax.random.key(1), config.grad_dies)
-            ),
-            u,
-            dt,
-        ),
+        "single": tp.grad_cost(odometer, u[0], dt),
+        "batched": tp.batched_grad_cost(dies, u, dt),
     }
-    out.update(
-        {
-            "instance_steps_per_s": best,
-            "scipy_instance_steps_per_s": scipy_rate,
-            "ratio_vs_scipy": best / scipy_rate,
-            "grad_cost": grads,
-            "grad_over_forward": grads["batched"]["grad_over_forward"],
-            "grad_over_forward_single": grads["single"]["grad_over_forward"],
-            "devices": [str(d) for d in jax.devices()],
-        }
-    )
-    return out
+    best = max(v["instance_steps_per_s"] for v in measured.values())
+    return {
+        "by_instances": {str(n): v for (n, _), v in measured.items()},
+        "instance_steps_per_s": best,
+        "scipy": scipy,
+        "scipy_instance_steps_per_s": scipy["instance_steps_per_s"],
+        "ratio_vs_scipy": best / scipy["instance_steps_per_s"],
+        "grad_cost": grads,
+        "grad_over_forward": grads["batched"]["grad_over_forward"],
+        "grad_over_forward_single": grads["single"]["grad_over_forward"],
+        "devices": [str(d) for d in jax.devices()],
+    }
 
 
 def run(config: Config) -> BenchOutput:
     key = jax.random.key(config.seed)
     k_u, k_dies, k_tune, k_noise = jax.random.split(key, 4)
-    u = random_commands(k_u, config.n_sequences, config.n_commands)
+    u = command_sequences(k_u, config.n_sequences, config.n_commands)
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=config.dt))(u)
     thesis = AnalogOdometer.thesis()
     die_keys = jax.random.split(k_dies, config.n_dies)
 
     def nominal_snr(o):
-        poses = _poses(jax.tree.map(lambda x: x[None], o), u, config.dt, k_noise[None])
+        poses = monte_carlo(jax.tree.map(lambda x: x[None], o), u, config.dt, k_noise[None])
         return float(snr_of(poses, refs)[0])
 
     def mc_snr(o, trim=False):
         dies = jax.vmap(lambda k: o.mismatch(k))(die_keys)
         dies = jax.vmap(lambda d: trim_die(d, o))(dies) if trim else dies
-        return _stats(snr_of(_poses(dies, u, config.dt, die_keys), refs))
+        return _stats(snr_of(monte_carlo(dies, u, config.dt, die_keys), refs))
 
     tuned, tune_result = tuned_odometer(thesis, u, refs, config.dt, config, k_tune)
     snr = {
@@ -304,6 +263,8 @@ def run(config: Config) -> BenchOutput:
     design = scaled_area(tuned, config.design_area)
     snr["design_area_factor"] = config.design_area
     snr["design_mismatch_trimmed"] = mc_snr(design, trim=True)
+    if config.calibration_dies:
+        snr["design_calibrated"] = calibrated_snr(design, u, refs, die_keys, config)
     energy = {}
     for s in config.energy_scales:
         o = scaled_energy(design, s)
@@ -392,6 +353,21 @@ def _tables(d):
                 s["design_mismatch_trimmed"]["p5"],
                 "target 100:1",
             ],
+            *(
+                [
+                    [
+                        f"the same, {c['dies']} dies after a per-die gradient calibration "
+                        f"({c['steps']} L-BFGS steps; trimmed: p50 {c['trimmed']['p50']:.3g})",
+                        "",
+                        c["calibrated"]["p50"],
+                        c["calibrated"]["p5"],
+                        "",
+                    ]
+                    for c in [s["design_calibrated"]]
+                ]
+                if "design_calibrated" in s
+                else []
+            ),
         ],
     )
     area = Table(

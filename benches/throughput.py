@@ -30,13 +30,19 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from benches._report import BenchOutput, Table
 from system import AnalogOdometer, odometry_closed_form
+from system._montecarlo import (
+    command_sequences,
+    device_mesh,
+    draw_dies,
+    monte_carlo,
+    shard_dies,
+    sharded_monte_carlo,
+)
 from system._reference import simulate_scipy
 
-DIE_AXIS = "dies"  # the mesh axis the instances are spread over
 PROBE_FLAG = "--sharded-probe"
 READY = "compiled"  # what the probe child prints before it waits to time
 
@@ -97,77 +103,6 @@ class Config:
         """Every (instances, steps) the two sweeps measure, each once."""
         grid = {(n, self.steps_for(n)) for n in self.instances}
         return sorted(grid | {(self.steps_instances, k) for k in self.steps})
-
-
-# -- the Monte Carlo ----------------------------------------------------------------------
-
-
-@eqx.filter_jit
-def draw_dies(odometer, keys):
-    """A batch of mismatched dies, one per key (leaves get a leading die axis)."""
-    return jax.vmap(lambda k: odometer.mismatch(k))(keys)
-
-
-def random_commands(key, n_sequences, n_commands):
-    """Duty cycles uniform in [-1, 1], (n_sequences, n_commands, 2)."""
-    return jax.random.uniform(key, (n_sequences, n_commands, 2), minval=-1.0, maxval=1.0)
-
-
-def _poses(dies, u, dt, keys):
-    """(dies, sequences, K+1, 3) poses; die ``i`` runs every sequence ``j`` of ``u``
-    (sequences, K, 2) under transient noise keyed ``fold_in(keys[i], j)``."""
-
-    def die(o, k):
-        return jax.vmap(lambda uu, j: o.simulate(uu, dt, key=jax.random.fold_in(k, j)).pose)(
-            u, jnp.arange(u.shape[0])
-        )
-
-    return jax.vmap(die)(dies, keys)
-
-
-@eqx.filter_jit
-def monte_carlo(dies, u, dt, keys):
-    """Jitted Monte Carlo: ``dies`` (batched over a leading axis, e.g. from :func:`draw_dies`),
-    ``u`` (sequences, K, 2) duty cycles, ``dt`` world s per command, one key per die ->
-    (dies, sequences, K+1, 3) world poses (m, m, rad). See :func:`_poses` for the keys."""
-    return _poses(dies, u, dt, keys)
-
-
-def device_mesh(devices=None):
-    """A one-axis mesh (axis ``"dies"``) over ``devices`` (default: all of ``jax.devices()``)."""
-    devices = jax.devices() if devices is None else list(devices)
-    return Mesh(np.array(devices), (DIE_AXIS,))
-
-
-def shard_dies(tree, mesh):
-    """``tree`` (dies and/or keys, leading die axis on every leaf) spread over ``mesh``."""
-    return jax.device_put(tree, NamedSharding(mesh, PartitionSpec(DIE_AXIS)))
-
-
-def sharded_monte_carlo(odometer, u, dt, keys, mesh=None):
-    """:func:`monte_carlo` of the dies ``odometer.mismatch(k)`` for ``k`` in ``keys``, with the
-    die axis sharded over ``mesh`` (default: every JAX device), so many devices share the
-    batch with no other change of code. Each die is computed as in the unsharded run.
-
-    Args:
-        odometer: the nominal (unbatched) computer; dies are drawn from it.
-        u: duty cycles (sequences, K, 2), the same for every die.
-        dt: world s per command.
-        keys: (dies,) keys, mismatch and noise of each die; dies a multiple of the mesh size.
-        mesh: a :class:`jax.sharding.Mesh` with a ``"dies"`` axis (see :func:`device_mesh`).
-
-    Returns:
-        (dies, sequences, K+1, 3) poses, sharded over the mesh along the die axis.
-    """
-    mesh = device_mesh() if mesh is None else mesh
-    if DIE_AXIS not in mesh.axis_names:
-        raise ValueError(f"mesh must have a {DIE_AXIS!r} axis; got axes {mesh.axis_names}")
-    n, size = int(keys.shape[0]), int(mesh.shape[DIE_AXIS])
-    if n % size:
-        raise ValueError(f"keys must hold a multiple of the {size} devices of the mesh; got {n}")
-    keys = shard_dies(keys, mesh)
-    dies = shard_dies(draw_dies(odometer, keys), mesh)
-    return monte_carlo(dies, jnp.asarray(u, float), dt, keys)
 
 
 # -- timing -------------------------------------------------------------------------------
@@ -330,6 +265,31 @@ def grad_cost(odometer, u, dt, *, min_run_s=0.2, workers=2):
         return _measure_grad(*jobs, odometer, int(u.shape[0]), min_run_s)
 
 
+def batched_grad_cost(dies, u, dt, *, min_run_s=0.2, workers=2):
+    """:func:`grad_cost` of the workload of calibration and tuning: the loss summed over a
+    batch of dies (leading axis), each on every sequence of ``u`` (S, K, 2)."""
+    refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
+    params, static = eqx.partition(dies, eqx.is_array)
+
+    def loss(p):
+        def one(o):
+            poses = jax.vmap(lambda uu: o.simulate(uu, dt).pose)(u)
+            return jnp.mean((poses - refs) ** 2)
+
+        return jnp.sum(jax.vmap(one)(eqx.combine(p, static)))
+
+    with ThreadPoolExecutor(workers) as pool:
+        jobs = pool.submit(_compiled, loss, params), pool.submit(_compiled, jax.grad(loss), params)
+        out = _measure_grad(*jobs, dies, int(u.shape[1]), min_run_s)
+    n_dies = int(jax.tree.leaves(params)[0].shape[0])
+    return {
+        **out,
+        "dies": n_dies,
+        "sequences": int(u.shape[0]),
+        "instances": n_dies * int(u.shape[0]),
+    }
+
+
 # -- the sharded probe (a child process with forced host devices) -------------------------
 
 
@@ -339,7 +299,7 @@ def sharded_probe(instances, steps, dt, seed, min_run_s=0.0, ready=None):
     and timing. Returns plain data (the child's JSON)."""
     odometer = AnalogOdometer.thesis()
     k_u, k_dies = jax.random.split(jax.random.key(seed))
-    u = random_commands(k_u, 1, steps)
+    u = command_sequences(k_u, 1, steps)
     keys = jax.random.split(k_dies, instances)
     mesh = device_mesh()
     # Drawn exactly as sharded_monte_carlo draws them, so its call below is a cache hit.
@@ -495,8 +455,8 @@ def _run(config, probe):
     odometer = AnalogOdometer.thesis()
     points = config.points()
     die_keys = jax.random.split(k_dies, max(n for n, _ in points))
-    u = random_commands(k_u, 1, max(k for _, k in points))
-    u_grad = random_commands(k_grad, 1, config.grad_steps)[0]
+    u = command_sequences(k_u, 1, max(k for _, k in points))
+    u_grad = command_sequences(k_grad, 1, config.grad_steps)[0]
     t0 = time.perf_counter()
     with ThreadPoolExecutor(config.compile_workers) as pool:
         # The gradient compiles first: they need no dies, so they overlap the die draw.
@@ -517,7 +477,7 @@ def _run(config, probe):
         "compile_phase_s": compile_phase_s,
         "compile_workers": config.compile_workers,
     }
-    u_scipy = random_commands(k_scipy, config.scipy_sequences, config.instance_steps)
+    u_scipy = command_sequences(k_scipy, config.scipy_sequences, config.instance_steps)
     data["scipy"] = scipy_rate(odometer, u_scipy, config.dt)
     best = max(v["instance_steps_per_s"] for v in data["by_instances"].values())
     data["instance_steps_per_s"] = best

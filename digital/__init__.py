@@ -29,6 +29,7 @@ from digital._cost import (  # noqa: E402
     cycle_presets,
     energy_presets,
 )
+from digital._ekf import EKFFormats, EKFState, FixedEKFResult, FixedPointEKF  # noqa: E402
 from digital._fixed import (  # noqa: E402
     Fixed,
     abs_,
@@ -73,7 +74,11 @@ __all__ = [
     "THESIS_MOTOR_MAP",
     "THESIS_ODOMETRY_OPS",
     "CycleModel",
+    "EKFFormats",
+    "EKFState",
     "Fixed",
+    "FixedEKFResult",
+    "FixedPointEKF",
     "FixedPointOdometer",
     "OdometerFormats",
     "OdometerState",

@@ -27,6 +27,13 @@ from system._kinematics import (
     travelled_distance,
     unicycle_rhs,
 )
+from system._montecarlo import (
+    command_sequences,
+    device_mesh,
+    draw_dies,
+    monte_carlo,
+    sharded_monte_carlo,
+)
 from system._odometer import (
     DRIVE_SIGNALS,
     INTEGRATION_NODES,
@@ -59,7 +66,11 @@ __all__ = [
     "beacon_range",
     "calibrate_dies",
     "chi2_interval",
+    "command_sequences",
     "compensate_residual",
+    "device_mesh",
+    "draw_dies",
+    "monte_carlo",
     "motor_map",
     "nees",
     "nis",
@@ -69,6 +80,7 @@ __all__ = [
     "scaled_area",
     "scaled_currents",
     "scaled_energy",
+    "sharded_monte_carlo",
     "simulate_scenario",
     "travelled_distance",
     "trim_die",

@@ -4,7 +4,7 @@ import pytest
 from conftest import assert_close
 
 from benches import ekf as bench
-from digital._ekf import FixedPointEKF
+from digital import FixedPointEKF
 from system import AnalogEKF, Scenario
 
 SCENARIO = Scenario(n_commands=10, measure_every=2)

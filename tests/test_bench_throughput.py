@@ -31,7 +31,7 @@ def tiny():
 @pytest.fixture(scope="module")
 def batch(odometer, tiny):
     keys = jax.random.split(jax.random.key(3), 2)
-    u = bench.random_commands(jax.random.key(4), 1, 2)
+    u = bench.command_sequences(jax.random.key(4), 1, 2)
     return keys, u, bench.draw_dies(odometer, keys)
 
 
