@@ -53,12 +53,12 @@ class Config:
     @classmethod
     def quick(cls):
         return cls(
-            tune_steps=1500,
-            mc_draws=1000,
-            robust_draws=32,
-            robust_steps=30,
+            tune_steps=400,
+            mc_draws=256,
+            robust_draws=8,
+            robust_steps=5,
             power_factors=(1.0, 2.0),
-            area_factors=(1, 16, 4096),
+            area_factors=(1, 16),
         )
 
     @classmethod

@@ -58,12 +58,14 @@ class Config:
 
     @classmethod
     def quick(cls):
+        """CI-sized: few short runs, 8 and 16 bits, a short positive-definiteness run."""
         return cls(
-            n_runs=8,
-            n_commands=100,
-            n_dies=4,
-            long_steps=10_000,
-            long_steps_analog=2_000,
+            n_runs=4,
+            n_commands=40,
+            n_dies=2,
+            word_bits=(8, 16),
+            long_steps=0,  # no long run: its executables are a third of the bench
+            long_steps_analog=0,
             measure_every=(1, 4),
         )
 
@@ -237,7 +239,8 @@ def run(config: Config) -> BenchOutput:
     long = {}
     for name, filt in bank.items():
         steps = config.long_steps_analog if name == "analog" else config.long_steps
-        long[name] = long_run_min_eig(filt, scenario, steps, k_long)
+        if steps:
+            long[name] = long_run_min_eig(filt, scenario, steps, k_long)
     scan = interval_scan(bank, scenario, run_keys, noise_keys, config)
     headline = _headline(scores, scan)
     data = {

@@ -59,7 +59,7 @@ class Config:
 
     @classmethod
     def quick(cls):
-        return cls()
+        return cls(words=(8, 16, 32))
 
     @classmethod
     def tiny(cls):

@@ -24,7 +24,7 @@ from system._calibration import (
     scaled_energy,
     trim_die,
 )
-from system._montecarlo import command_sequences, monte_carlo
+from system._montecarlo import command_sequences, draw_dies, monte_carlo
 
 V_DD = 5.0  # V (thesis 6.3.1)
 THESIS_BIAS_COUNT = 14  # Table 5.1
@@ -60,18 +60,21 @@ class Config:
 
     @classmethod
     def quick(cls):
+        """CI-sized: few dies and short sequences; block-level tuning only (the end-to-end
+        compile takes minutes) and no gradient timing (the throughput bench has it)."""
         return cls(
-            n_sequences=4,
-            n_dies=64,
-            area_factors=(1, 16),
-            energy_scales=(0.01, 1.0),
-            current_scales=(0.1, 10.0),
-            substep_counts=(8, 16),
+            n_sequences=2,
+            n_commands=10,
+            n_dies=16,
+            area_factors=(1,),
+            energy_scales=(1.0,),
+            current_scales=(10.0,),
+            substep_counts=(8,),
             calibration_dies=0,
-            tune_dies=2,
-            tune_steps=0,  # block-level tuning only: the end-to-end compile is minutes
-            throughput_instances=(1, 100),
-            grad_dies=4,
+            tune_dies=1,
+            tune_steps=0,
+            throughput_instances=(64,),
+            grad_dies=0,
             scipy_sequences=1,
         )
 
@@ -154,12 +157,18 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
     return result.model, result
 
 
+@eqx.filter_jit
+def _trimmed_dies(nominal, keys):
+    """Dies drawn from ``nominal`` and trimmed (:func:`system.trim_die`), one per key."""
+    return jax.vmap(lambda k: trim_die(nominal.mismatch(k), nominal))(keys)
+
+
 def calibrated_snr(design, u, refs, die_keys, config):
     """Per-die gradient calibration (:func:`system.calibrate_dies`) of the first
     ``calibration_dies`` trimmed dies on their own calibration commands (not the test
     sequences), and their SNR on the test sequences before and after."""
     keys = die_keys[: config.calibration_dies]
-    dies = jax.vmap(lambda k: trim_die(design.mismatch(k), design))(keys)
+    dies = _trimmed_dies(design, keys)
     u_cal = command_sequences(
         jax.random.key(config.seed + 1), config.calibration_sequences, config.n_commands
     )
@@ -205,11 +214,13 @@ def throughput(odometer, u, dt, config):
     points = [(n, int(u.shape[1])) for n in config.throughput_instances]
     measured = tp.scaling(odometer, die_keys, u[:1], dt, points)
     scipy = tp.scipy_rate(odometer, u[: config.scipy_sequences], dt)
-    dies = tp.draw_dies(odometer, jax.random.split(jax.random.key(1), config.grad_dies))
-    grads = {
-        "single": tp.grad_cost(odometer, u[0], dt),
-        "batched": tp.batched_grad_cost(dies, u, dt),
-    }
+    grads = {"single": None, "batched": None}
+    if config.grad_dies:
+        dies = tp.draw_dies(odometer, jax.random.split(jax.random.key(1), config.grad_dies))
+        grads = {
+            "single": tp.grad_cost(odometer, u[0], dt),
+            "batched": tp.batched_grad_cost(dies, u, dt),
+        }
     best = max(v["instance_steps_per_s"] for v in measured.values())
     return {
         "by_instances": {str(n): v for (n, _), v in measured.items()},
@@ -218,8 +229,8 @@ def throughput(odometer, u, dt, config):
         "scipy_instance_steps_per_s": scipy["instance_steps_per_s"],
         "ratio_vs_scipy": best / scipy["instance_steps_per_s"],
         "grad_cost": grads,
-        "grad_over_forward": grads["batched"]["grad_over_forward"],
-        "grad_over_forward_single": grads["single"]["grad_over_forward"],
+        "grad_over_forward": grads["batched"] and grads["batched"]["grad_over_forward"],
+        "grad_over_forward_single": grads["single"] and grads["single"]["grad_over_forward"],
         "devices": [str(d) for d in jax.devices()],
     }
 
@@ -237,8 +248,7 @@ def run(config: Config) -> BenchOutput:
         return float(snr_of(poses, refs)[0])
 
     def mc_snr(o, trim=False):
-        dies = jax.vmap(lambda k: o.mismatch(k))(die_keys)
-        dies = jax.vmap(lambda d: trim_die(d, o))(dies) if trim else dies
+        dies = _trimmed_dies(o, die_keys) if trim else draw_dies(o, die_keys)
         return _stats(snr_of(monte_carlo(dies, u, config.dt, die_keys), refs))
 
     tuned, tune_result = tuned_odometer(thesis, u, refs, config.dt, config, k_tune)
@@ -445,7 +455,10 @@ def _tables(d):
             ["instance-steps/s (scipy solve_ivp)", t["scipy_instance_steps_per_s"], ""],
             ["ratio vs scipy", t["ratio_vs_scipy"], "target >= 300"],
             [
-                f"grad / forward time, {t['grad_cost']['batched']['instances']} dies x sequences",
+                "grad / forward time, dies x sequences"
+                + (
+                    f" ({t['grad_cost']['batched']['instances']})" if t["grad_over_forward"] else ""
+                ),
                 t["grad_over_forward"],
                 "target <= 3",
             ],
