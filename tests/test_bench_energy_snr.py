@@ -47,10 +47,8 @@ def test_digital_odometry_matches_the_twin_run_directly(odo_config):
     odo = digital.FixedPointOdometer.thesis(
         16, dt=odo_config.dt, position_range=v_max * odo_config.n_commands * odo_config.dt
     )
-    snr = [
-        float(position_snr(odo.run(uu).trajectory, odometry_closed_form(uu, dt=odo_config.dt)))
-        for uu in u
-    ]
+    run = jax.jit(lambda uu: odo.run(uu).trajectory)  # one sequence at a time, not vmapped
+    snr = [float(position_snr(run(uu), odometry_closed_form(uu, dt=odo_config.dt))) for uu in u]
     pooled = 1.0 / np.sqrt(np.mean(1.0 / np.asarray(snr) ** 2))
     assert_close(rows["16"]["snr"], pooled, rtol=1e-9)
     step = digital.cost_summary(odo.step_ops().path("arc"))["energy_j"]["thesis"]

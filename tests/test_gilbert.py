@@ -143,7 +143,8 @@ def test_trim_restores_an_offset_and_gain_error_exactly():
 def test_trim_reduces_a_mismatched_cells_error(key):
     ideal = GilbertMultiplier.thesis()
     dies = jax.vmap(lambda k: analog.mismatch(k, ideal))(jax.random.split(key, 16))
-    trimmed = jax.vmap(lambda m: analog.trim_multiplier(m, 70e-9, 70e-9, i_x_nominal=1e-7))(dies)
+    trim = jax.jit(jax.vmap(lambda m: analog.trim_multiplier(m, 70e-9, 70e-9, i_x_nominal=1e-7)))
+    trimmed = trim(dies)
     d1, d2 = jnp.meshgrid(jnp.linspace(-70e-9, 70e-9, 9), jnp.linspace(-70e-9, 70e-9, 9))
     target = ideal(d1, d2)
 
