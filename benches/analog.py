@@ -38,7 +38,7 @@ THREE_SIGMA = 100 * (1 - 0.0013499)  # one-sided 3-sigma percentile, 99.865 %
 @dataclass(frozen=True)
 class Config:
     tune_steps: int = 3000
-    mc_draws: int = 4096
+    mc_draws: int = 2048
     robust_draws: int = 128
     robust_steps: int = 100
     robust_lbfgs: bool = True

@@ -48,7 +48,7 @@ class Config:
     long_steps: int = 100_000  # the positive-definiteness run, float and fixed point
     long_steps_analog: int = 20_000
     measure_every: tuple = (1, 2, 4, 8)  # the measurement-interval scan (commands)
-    design_area: float = 16.0  # the analog odometer's shaper/multiplier area factor
+    design_area: float = 64.0  # the analog odometer's shaper/multiplier area factor
     n_substeps: int = 8  # analog circuit steps per command
     seed: int = 1
 
@@ -192,14 +192,20 @@ def interval_scan(bank, scenario, run_keys, noise_keys, config):
 
 
 def long_run_min_eig(filt, scenario, steps, key):
-    """Smallest eigenvalue and largest asymmetry of P over one run of ``steps`` commands."""
+    """Smallest eigenvalue and largest asymmetry of P over one run of ``steps`` commands
+    that keep the robot circling near its start (duty (0.2, 0.6) +- 0.2: radius ~0.1 m),
+    so that a long run stays inside every variant's position range and the beacon's
+    neighbourhood; random commands would random-walk metres away over 1e5 commands."""
     long = replace(scenario, n_commands=steps, truth_substeps=1)
-    run = simulate_scenario(long, key)
+    k_u, k_run = jax.random.split(key)
+    u = jnp.asarray([0.2, 0.6]) + jax.random.uniform(k_u, (steps, 2), minval=-0.2, maxval=0.2)
+    run = simulate_scenario(long, k_run, u=u)
     result = eqx.filter_jit(lambda f, r: f.run(r, key=key))(filt, run)
     return {
         "steps": steps,
         "min_eig": float(result.min_eig),
         "max_asymmetry": float(result.max_asymmetry),
+        "rmse_m": float(position_rmse(result, run.truth)),
     }
 
 
@@ -316,10 +322,10 @@ def _tables(d):
         rows,
     )
     long = Table(
-        "P over one long run: smallest eigenvalue and largest asymmetry",
-        ["filter", "steps", "min eigenvalue", "max |P - P'|"],
+        "P over one long run (circling near the start): smallest eigenvalue, largest asymmetry",
+        ["filter", "steps", "min eigenvalue", "max |P - P'|", "RMSE (m)"],
         [
-            [n, v["steps"], v["min_eig"], v["max_asymmetry"]]
+            [n, v["steps"], v["min_eig"], v["max_asymmetry"], v["rmse_m"]]
             for n, v in d["positive_definite_long_run"].items()
         ],
     )

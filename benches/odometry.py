@@ -39,11 +39,11 @@ class Config:
     n_commands: int = 20  # commands per sequence
     dt: float = 0.5  # world s per command
     n_dies: int = 128  # mismatch Monte Carlo
-    area_factors: tuple = (1, 16, 256)
+    area_factors: tuple = (1, 16, 64, 256)
     energy_scales: tuple = (0.01, 0.1, 1.0)
     current_scales: tuple = (0.1, 1.0, 10.0)  # currents at fixed capacitance
-    design_area: float = 16.0  # shaper/multiplier area factor of the design point
-    substep_counts: tuple = (4, 8, 16, 32)  # convergence of the time stepping
+    design_area: float = 64.0  # shaper/multiplier area factor of the design point
+    substep_counts: tuple = (8, 16, 32)  # convergence of the time stepping
     calibration_dies: int = 8  # per-die gradient calibration of the design point (0: off)
     calibration_sequences: int = 4  # calibration commands, drawn apart from the test ones
     calibration_steps: int = 8
@@ -283,6 +283,15 @@ def run(config: Config) -> BenchOutput:
             "snr_nominal": nominal_snr(o),
             "snr_mismatch_trimmed": mc_snr(o, trim=True),
         }
+    # A spin at full omega (2 rad/s for K dt s) wraps theta every pi s: the random
+    # sequences above rarely wrap, so this is where the reset's fixed dead time shows.
+    spin = jnp.broadcast_to(jnp.array([-1.0, 1.0]), (1, config.n_commands, 2))
+    spin_ref = odometry_closed_form(spin[0], dt=config.dt)
+
+    def spin_error(o):
+        pose = monte_carlo(jax.tree.map(lambda x: x[None], o), spin, config.dt, k_noise[None])
+        return float(jnp.abs(pose[0, 0, -1, 2] - spin_ref[-1, 2]))
+
     currents = {}
     for s in config.current_scales:
         o = scaled_currents(design, s)
@@ -293,6 +302,7 @@ def run(config: Config) -> BenchOutput:
             "energy_j": float(o.energy_per_computation(V_DD, t)),
             "snr_nominal": nominal_snr(o),
             "snr_mismatch_trimmed": mc_snr(o, trim=True),
+            "spin_heading_error_rad": spin_error(o),
         }
     bias = np.asarray(thesis.bias_currents())
     data = {
@@ -410,7 +420,9 @@ def _tables(d):
         ],
     )
     cur = Table(
-        f"Currents scaled at fixed capacitance: operation time at equal energy ({area_note})",
+        f"Currents scaled at fixed capacitance: operation time at equal energy ({area_note}; "
+        "the spin: full omega for the whole sequence, nominal die with noise, where the "
+        "reset's fixed 80 ns dead time costs more of a faster computation)",
         [
             "current scale",
             "sum of bias currents (A)",
@@ -427,6 +439,7 @@ def _tables(d):
                 v["energy_j"],
                 v["snr_nominal"],
                 v["snr_mismatch_trimmed"]["p50"],
+                v["spin_heading_error_rad"],
             ]
             for f, v in d["snr_by_current_scale"].items()
         ],
