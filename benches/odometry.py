@@ -430,6 +430,7 @@ def _tables(d):
             "energy (J)",
             "SNR nominal",
             "SNR mismatch p50",
+            "heading error after the spin (rad)",
         ],
         [
             [
@@ -447,7 +448,8 @@ def _tables(d):
     conv = d["step_convergence"]
     steps = Table(
         f"Time-stepping error vs substeps per command (reference: {conv['reference_substeps']}"
-        f" substeps; 1st order through resets, 4th between)",
+        f" substeps; {conv['wraps']} full turns in the sequence; 4th order between resets, "
+        "1st through one)",
         ["substeps", "max position error (m)", "max heading error (rad)"],
         [[n, v["position_m"], v["heading_rad"]] for n, v in conv.items() if isinstance(v, dict)],
     )
