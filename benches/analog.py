@@ -40,7 +40,7 @@ class Config:
     tune_steps: int = 3000
     mc_draws: int = 2048
     robust_draws: int = 128
-    robust_steps: int = 100
+    robust_steps: int = 60
     robust_lbfgs: bool = True
     power_factors: tuple = (1.0, 1.5, 2.0, 3.0)
     area_factors: tuple = (1, 4, 16, 256, 4096)

@@ -46,7 +46,7 @@ class Config:
     substep_counts: tuple = (8, 16, 32)  # convergence of the time stepping
     calibration_dies: int = 8  # per-die gradient calibration of the design point (0: off)
     calibration_sequences: int = 4  # calibration commands, drawn apart from the test ones
-    calibration_steps: int = 8
+    calibration_steps: int = 6
     tune_dies: int = 2  # noise draws of the end-to-end loss
     tune_steps: int = 10
     throughput_instances: tuple = (1, 1000)
