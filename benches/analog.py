@@ -39,7 +39,7 @@ THREE_SIGMA = 100 * (1 - 0.0013499)  # one-sided 3-sigma percentile, 99.865 %
 class Config:
     tune_steps: int = 3000
     mc_draws: int = 2048
-    robust_draws: int = 128
+    robust_draws: int = 64
     robust_steps: int = 60
     robust_lbfgs: bool = True
     power_factors: tuple = (1.0, 1.5, 2.0, 3.0)

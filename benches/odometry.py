@@ -44,9 +44,9 @@ class Config:
     current_scales: tuple = (0.1, 1.0, 10.0)  # currents at fixed capacitance
     design_area: float = 64.0  # shaper/multiplier area factor of the design point
     substep_counts: tuple = (8, 16, 32)  # convergence of the time stepping
-    calibration_dies: int = 8  # per-die gradient calibration of the design point (0: off)
+    calibration_dies: int = 4  # per-die gradient calibration of the design point (0: off)
     calibration_sequences: int = 4  # calibration commands, drawn apart from the test ones
-    calibration_steps: int = 6
+    calibration_steps: int = 5
     tune_dies: int = 2  # noise draws of the end-to-end loss
     tune_steps: int = 10
     throughput_instances: tuple = (1, 1000)
