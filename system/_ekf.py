@@ -31,6 +31,7 @@ predicted S (R on the beacon), so nu^2 / S never divides by zero.
 symmetrisation (0 for the hybrid prediction, which integrates the six unique entries).
 """
 
+import abc
 from typing import NamedTuple
 
 import equinox as eqx
@@ -207,8 +208,9 @@ class _RangeEKF(eqx.Module):
         """[v m/s, omega rad/s] = C u (4.4)."""
         return self.motor_map @ u
 
+    @abc.abstractmethod
     def _predict(self, x, p, u):
-        raise NotImplementedError
+        """(x, P, largest asymmetry met) after one command: each filter's own prediction."""
 
     def propagate(self, x, p, u):
         """Prior (x, P) at the end of a command ``u`` (duty, (2,)) held for ``dt`` s."""
