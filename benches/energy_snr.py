@@ -77,11 +77,7 @@ def floor_energy_j(snr, *, v_dd=V_DD, nodes=INTEGRATED_NODES, temperature_k=ROOM
 def digital_odometry(odometry_config, words):
     """The fixed-point twin on the odometry bench's own command sequences: pooled SNR and
     energy per computation (K steps) under each preset, by word length."""
-    u = odometry_bench.command_sequences(
-        jax.random.split(jax.random.key(odometry_config.seed), 4)[0],
-        odometry_config.n_sequences,
-        odometry_config.n_commands,
-    )
+    u = odometry_bench.test_commands(odometry_config)
     dt = odometry_config.dt
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
     v_max = float(np.abs(np.asarray(digital.THESIS_MOTOR_MAP)[0]).sum())

@@ -157,6 +157,13 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
     return result.model, result
 
 
+def test_commands(config):
+    """The bench's random command sequences, (n_sequences, n_commands, 2): the first of
+    four keys split from the seed (what other benches use to score on the same task)."""
+    k_u = jax.random.split(jax.random.key(config.seed), 4)[0]
+    return command_sequences(k_u, config.n_sequences, config.n_commands)
+
+
 @eqx.filter_jit
 def _trimmed_dies(nominal, keys):
     """Dies drawn from ``nominal`` and trimmed (:func:`system.trim_die`), one per key."""
@@ -237,8 +244,8 @@ def throughput(odometer, u, dt, config):
 
 def run(config: Config) -> BenchOutput:
     key = jax.random.key(config.seed)
-    k_u, k_dies, k_tune, k_noise = jax.random.split(key, 4)
-    u = command_sequences(k_u, config.n_sequences, config.n_commands)
+    _, k_dies, k_tune, k_noise = jax.random.split(key, 4)
+    u = test_commands(config)
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=config.dt))(u)
     thesis = AnalogOdometer.thesis()
     die_keys = jax.random.split(k_dies, config.n_dies)

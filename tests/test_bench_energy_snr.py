@@ -41,8 +41,10 @@ def odo_config():
 
 def test_digital_odometry_matches_the_twin_run_directly(odo_config):
     rows = bench.digital_odometry(odo_config, (16,))
+    # The odometry bench's own sequences, drawn as its run() draws them.
     k_u = jax.random.split(jax.random.key(odo_config.seed), 4)[0]
     u = odometry_bench.command_sequences(k_u, odo_config.n_sequences, odo_config.n_commands)
+    assert np.array_equal(np.asarray(u), np.asarray(odometry_bench.test_commands(odo_config)))
     v_max = 0.1
     odo = digital.FixedPointOdometer.thesis(
         16, dt=odo_config.dt, position_range=v_max * odo_config.n_commands * odo_config.dt
