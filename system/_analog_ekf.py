@@ -66,7 +66,7 @@ class AnalogDiagnostics(NamedTuple):
 
     saturated: jax.Array  # odometer substeps with a multiplier input out of range
     railed: jax.Array  # odometer substeps with x or y at a rail
-    overrun: jax.Array  # theta steps that needed two resets
+    overrun: jax.Array  # commands whose theta node needed a second reset
     cov_saturated: jax.Array  # covariance substeps with a multiplier input out of range
     cov_railed: jax.Array  # covariance substeps with a node at a rail
     clipped: jax.Array  # conversions beyond their channel's range
@@ -352,18 +352,24 @@ class AnalogEKF(eqx.Module):
 
     # -- simulation -----------------------------------------------------------------------
 
-    def _substep(self, state, v6, drive, h, key):
-        o = self.odometer
-        k_odo, k_cov = (None, None) if key is None else jax.random.split(key)
-        new, flags = o._substep(state, drive, h, k_odo)
-        # theta at mid-step for the covariance computer's quadrature (noise-free: its shot
-        # noise, tens of uV, is far below what moves the shapers' outputs).
-        mid = o.reset.step_exact(o.theta, state.theta, drive["i_omega"], h / 2)
-        v_th = jnp.stack([state.theta.v, mid.state.v, new.theta.v])
-        sig = o.evaluate({**drive, "v_theta": v_th})
-        signals = tuple(sig[n] for n in ("i_cos", "i_sin", "i_xdot", "i_ydot"))
-        step = self.covariance.step(v6, signals, h, key=k_cov)
-        return new, step.v, (*flags, step.saturated, step.railed)
+    def _covariance_path(self, v6, step, h, key):
+        """The P nodes over one command, driven by the odometer's currents at the half-step
+        points of its :class:`system._odometer.CommandStep` ``step``."""
+
+        def windows(c):  # (start, middle, end) of each substep, shape (n, 3)
+            return jnp.stack([c[:-1:2], c[1::2], c[2::2]], axis=-1)
+
+        signals = tuple(windows(step.signals[n]) for n in ("i_cos", "i_sin", "i_xdot", "i_ydot"))
+        n = self.odometer.n_substeps
+        keys = None if key is None else jax.random.split(key, n)
+
+        def sub(v6, inputs):
+            sig, k = inputs
+            out = self.covariance.step(v6, sig, h, key=k)
+            return out.v, (out.saturated, out.railed)
+
+        v6, (saturated, railed) = jax.lax.scan(sub, v6, (signals, keys))
+        return v6, jnp.sum(saturated), jnp.sum(railed)
 
     def initial_nodes(self, x0, p0, *, key=None):
         """Odometer state and P node voltages after writing (x0, P0) through the DAC."""
@@ -407,12 +413,11 @@ def _filter(filt, x0, p0, u, z, measured, key):
         ckey = None if key is None else jax.random.fold_in(key, k)
         k_sub, k_write = (None, None) if ckey is None else jax.random.split(ckey)
 
-        def sub(c, j):
-            skey = None if k_sub is None else jax.random.fold_in(k_sub, j)
-            st, v, flags = filt._substep(*c, drive, h, skey)
-            return (st, v), flags
-
-        (state, v6), flags = jax.lax.scan(sub, (state, v6), jnp.arange(o.n_substeps))
+        k_odo, k_cov = (None, None) if k_sub is None else jax.random.split(k_sub)
+        step = o._command(state, drive, h, k_odo)
+        v6, cov_saturated, cov_railed = filt._covariance_path(v6, step, h, k_cov)
+        state = step.state
+        flags = (step.saturated, step.railed, step.overrun, cov_saturated, cov_railed)
         prior_p6 = cov.entries(v6)
         x_read, p_read, clipped = filt.read(state, v6)
         x_new, p_new, nu, s, ok, near = filt.update(x_read, p_read, z_k)

@@ -6,12 +6,21 @@ from which) and :data:`INTEGRATION_NODES` (which capacitor integrates which curr
 simulator walks those tables, so the computer is visibly its blocks, not a re-derivation.
 
 Time stepping (circuit time, commands piecewise constant): each command interval is cut
-into ``n_substeps`` steps of h. Over a step the theta node gets a constant current, so
-:meth:`ModulusReset.step_exact` advances it exactly, resets and dead time included (taken
-as two half steps so the mid-point voltage is known). The x and y nodes integrate
-multiplier currents that depend on V_theta(t); they are advanced exactly for the
-Simpson-rule mean of those currents at the start, middle and end of the step, which is
-fourth-order accurate between resets (a reset costs O(h) locally, once per turn).
+into ``n_substeps`` steps of h. Over a command the theta node gets a constant current, so
+:meth:`ModulusReset.step_exact` gives its voltage at every half-step point directly from
+the command's start, reset and dead time included. The netlist is then walked once for all
+2 n + 1 points (the shapers and multipliers vectorised over time, each point's currents
+shared by the two substeps that meet there), and the x and y nodes are advanced exactly
+for the Simpson-rule mean of their currents over each substep: fourth-order accurate
+between resets (a reset costs O(h) locally, once per turn). Nothing in a command's theta
+path depends on x or y, which is what lets the expensive part run as one vectorised
+evaluation instead of a chain of small ones; its gradient is correspondingly cheap.
+
+One reset per command is resolved: a second one needs the theta node to sweep its whole
+reset span (about one turn) within a single command, nearly a second of full-rate turning
+at the thesis scale (three seconds of a full spin). :meth:`AnalogOdometer.simulate` raises
+when it meets one with concrete values and counts it as ``overrun`` inside ``jit``;
+repeating each command m times with dt / m is the same drive and resolves it.
 """
 
 from typing import NamedTuple
@@ -66,6 +75,18 @@ class OdometerState(NamedTuple):
     wraps: jax.Array
 
 
+class CommandStep(NamedTuple):
+    """One command interval of the computer (see :meth:`AnalogOdometer._command`)."""
+
+    state: OdometerState  # at the end of the interval
+    v_theta: jax.Array  # (2n + 1,) V at the half-step points, start included
+    signals: dict  # every netlist signal at those points (drive currents as given), A
+    xy_path: tuple  # (v_x, v_y) at the end of each substep, (n,) each, V
+    saturated: jax.Array  # substeps with a multiplier input out of its range
+    railed: jax.Array  # substeps with x or y at a rail
+    overrun: jax.Array  # True where the theta node needed a second reset
+
+
 class OdometryResult(NamedTuple):
     """A simulated run. ``pose`` is (K+1, 3) in world units (x, y m; theta rad)."""
 
@@ -77,7 +98,7 @@ class OdometryResult(NamedTuple):
     i_omega: jax.Array
     saturated: jax.Array  # substeps with a multiplier input out of its range
     railed: jax.Array  # substeps with x or y at a rail
-    overrun: jax.Array  # theta steps that needed more than one reset
+    overrun: jax.Array  # commands whose theta node needed a second reset
     trace: dict | None  # per-substep node voltages (``record=True``), V
 
 
@@ -296,33 +317,73 @@ class AnalogOdometer(eqx.Module):
         y = (state.v_y - self.v_y0) / self.volts_per_m
         return jnp.stack([x, y, theta])
 
-    def _substep(self, state, drive, h, key):
+    def _command(self, state, drive, h, key):
+        """One command interval: ``n_substeps`` steps of h circuit seconds at constant drive.
+
+        Returns:
+            :class:`CommandStep` (the state at its end, V_theta and every netlist current at
+            the 2 n + 1 half-step points, and the interval's out-of-range counts).
+        """
         nodes = {n[0]: n for n in INTEGRATION_NODES}
         _, th_int, th_in, th_reset = nodes["v_theta"]
         reset, integ = getattr(self, th_reset), getattr(self, th_int)
-        keys = jax.random.split(key, 4) if key is not None else [None] * 4
-        half = reset.step_exact(integ, state.theta, drive[th_in], h / 2, key=keys[0])
-        full = reset.step_exact(integ, half.state, drive[th_in], h / 2, key=keys[1])
-        v_th = jnp.stack([state.theta.v, half.state.v, full.state.v])
+        n = self.n_substeps
+        k_theta, k_xy = (None, None) if key is None else jax.random.split(key)
+        # theta at the half-step points, each straight from the command's start. The points
+        # inside the command are noiseless: the node's shot noise (tens of uV) is far below
+        # what moves the shapers. The end state, which carries on, gets the interval's noise.
+        times = 0.5 * h * jnp.arange(1, 2 * n + 1, dtype=float)
+        path = reset.step_exact(integ, state.theta, drive[th_in], times)
+        if k_theta is None:
+            end = jax.tree.map(lambda a: a[-1], path)
+        else:
+            end = reset.step_exact(integ, state.theta, drive[th_in], times[-1], key=k_theta)
+        v_th = jnp.concatenate([state.theta.v[None], path.state.v])
         sig = self.evaluate({**drive, "v_theta": v_th})
-        simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0
-        out, saturated, railed = {}, jnp.zeros((), bool), jnp.zeros((), bool)
-        for (node, block, current, _), k in zip(INTEGRATION_NODES[1:], keys[2:], strict=True):
-            step = getattr(self, block).step(
-                state._asdict()[node], simpson @ sig[current], h, key=k
-            )
-            out[node], railed = step.v, railed | step.railed
+
+        def simpson(c):  # each substep's mean current, shape (n,)
+            return (c[:-1:2] + 4.0 * c[1::2] + c[2::2]) / 6.0
+
+        xy_nodes = INTEGRATION_NODES[1:]
+        means = [simpson(sig[current]) for _, _, current, _ in xy_nodes]
+        keys = None if k_xy is None else jax.random.split(k_xy, (n, len(xy_nodes)))
+
+        def advance(volts, inputs):
+            currents, ks = inputs
+            steps = [
+                getattr(self, block).step(v, i, h, key=None if ks is None else k)
+                for (_, block, _, _), v, i, k in zip(
+                    xy_nodes,
+                    volts,
+                    currents,
+                    [None] * len(xy_nodes) if ks is None else ks,
+                    strict=True,
+                )
+            ]
+            new = tuple(s.v for s in steps)
+            return new, (jnp.any(jnp.stack([s.railed for s in steps])), new)
+
+        start = tuple(getattr(state, node) for node, *_ in xy_nodes)
+        volts, (railed, xy_path) = jax.lax.scan(advance, start, (tuple(means), keys))
+        out_of_range = jnp.zeros(v_th.shape, bool)
         for mult_name, shaper_sig in (("mult_x", "i_cos"), ("mult_y", "i_sin")):
             mult = getattr(self, mult_name)
-            saturated = saturated | jnp.any(mult.saturated(sig[shaper_sig], sig["i_v"]))
+            out_of_range = out_of_range | mult.saturated(sig[shaper_sig], sig["i_v"])
+        saturated = out_of_range[:-1:2] | out_of_range[1::2] | out_of_range[2::2]
         new = OdometerState(
-            theta=full.state,
-            v_x=out["v_x"],
-            v_y=out["v_y"],
-            wraps=state.wraps + half.wraps + full.wraps,
+            theta=end.state,
+            **{node: v for (node, *_), v in zip(xy_nodes, volts, strict=True)},
+            wraps=state.wraps + end.wraps,
         )
-        overrun = half.overrun | full.overrun
-        return new, (saturated, railed, overrun)
+        return CommandStep(
+            state=new,
+            v_theta=v_th,
+            signals=sig,
+            xy_path=xy_path,
+            saturated=jnp.sum(saturated),
+            railed=jnp.sum(railed),
+            overrun=jnp.any(path.overrun),
+        )
 
     def simulate(self, u, dt, *, key=None, pose0=(0.0, 0.0, 0.0), record=False):
         """Run piecewise-constant duty cycles ``u`` (K, 2), each held ``dt`` world seconds.
@@ -349,20 +410,17 @@ class AnalogOdometer(eqx.Module):
         def command(state, inputs):
             k, drive = inputs
             ckey = None if key is None else jax.random.fold_in(key, k)
+            step = self._command(state, drive, h, ckey)
+            counts = jnp.stack([step.saturated, step.railed, step.overrun.astype(int)])
+            trace = None
+            if record:  # node voltages at the substep ends (the last one the noisy state)
+                v_th = step.v_theta[2::2].at[-1].set(step.state.theta.v)
+                trace = jnp.stack([v_th, *step.xy_path], axis=-1)
+            return step.state, (self.pose(step.state), step.state, counts, trace)
 
-            def sub(state, j):
-                skey = None if ckey is None else jax.random.fold_in(ckey, j)
-                new, flags = self._substep(state, drive, h, skey)
-                return new, (flags, jnp.stack([new.theta.v, new.v_x, new.v_y]) if record else None)
-
-            # Rematerialise each substep in the backward pass instead of storing its
-            # intermediates: the stored residuals cost more than recomputing them.
-            state, (flags, trace) = jax.lax.scan(
-                jax.checkpoint(sub), state, jnp.arange(self.n_substeps)
-            )
-            counts = jnp.stack([jnp.sum(f) for f in flags])
-            return state, (self.pose(state), state, counts, trace)
-
+        # Rematerialise each command in the backward pass instead of storing its
+        # intermediates across the run: recomputing them costs less than the memory.
+        command = jax.checkpoint(command)
         steps = jnp.arange(u.shape[0])
         _, (poses, states, counts, trace) = jax.lax.scan(command, state0, (steps, drives))
         pose = jnp.concatenate([self.pose(state0)[None], poses])
@@ -375,6 +433,14 @@ class AnalogOdometer(eqx.Module):
                 [jnp.stack([state0.theta.v, state0.v_x, state0.v_y])[None], trace.reshape(-1, 3)]
             )
             trace = {"v_theta": trace[:, 0], "v_x": trace[:, 1], "v_y": trace[:, 2]}
+        overrun = concrete(jnp.sum(counts[:, 2]))
+        if overrun is not None and overrun > 0:
+            k = int(np.argmax(np.asarray(counts[:, 2])))
+            raise ValueError(
+                f"command {k} swept the theta node across its whole reset span: it needed a "
+                "second reset within one interval, which is not resolved; repeat each "
+                "command m times with dt / m (the same drive) instead"
+            )
         return OdometryResult(
             pose=pose,
             v_theta=with_start(state0.theta.v, states.theta.v),

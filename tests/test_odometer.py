@@ -130,8 +130,10 @@ def test_noise_is_keyed_and_reproducible(odometer, key):
     clean = odometer.simulate(u, DT).pose
     assert np.array_equal(np.asarray(a), np.asarray(b))
     assert not np.array_equal(np.asarray(a), np.asarray(c))
-    # Shot and kT/C noise on 1-7 pF at 1-100 nA: well below a millimetre here.
-    assert 0 < float(jnp.max(jnp.abs(a - clean))) < 1e-3
+    # Shot and kT/C noise on 1-7 pF at 1-100 nA: well below a millimetre here; on theta
+    # (1 pF, q I t / C^2 ~ (0.13 mV)^2 per command of 100 nA) a few mrad over the run.
+    err = np.abs(np.asarray(a - clean))
+    assert 0 < err[:, :2].max() < 1e-3 and 0 < err[:, 2].max() < 1e-2
 
 
 def test_vmap_over_dies_matches_one_by_one(odometer, key):
@@ -198,3 +200,24 @@ def test_saturation_is_flagged_inside_jit(odometer):
     run = eqx.filter_jit(lambda o: o.simulate(jnp.array([[1.0, 1.0]] * 3), DT))(hot)
     assert int(run.saturated) > 0
     assert int(odometer.simulate(jnp.array([[1.0, 1.0]] * 3), DT).saturated) == 0
+
+
+def test_a_command_needing_two_resets_is_refused_or_flagged(odometer):
+    """One reset per command is resolved: a full spin (2 rad/s, 0.32 V/s on the theta node)
+    held 4 s from just below V_max crosses it at once and then sweeps the whole reset span
+    (0.95 V): an error with concrete values, a count inside jit. The same drive as four
+    commands of dt / 4 is resolved and follows the ideal heading."""
+    v_start = odometer.sine.angle_map.angle(2.99)
+    spin, dt = jnp.array([[-1.0, 1.0]]), 4.0
+    odometer = eqx.tree_at(lambda o: o.reset.v_residual, odometer, 0.0)
+    pose0 = (0.0, 0.0, float(v_start))
+    with pytest.raises(ValueError, match="second reset"):
+        odometer.simulate(spin, dt, pose0=pose0)
+    run = eqx.filter_jit(lambda o, u: o.simulate(u, dt, pose0=pose0))(odometer, spin)
+    assert int(run.overrun) == 1
+    split = odometer.simulate(jnp.repeat(spin, 4, axis=0), dt / 4, pose0=pose0)
+    assert int(split.overrun) == 0 and float(split.pose[-1, 2] - v_start) > 2 * np.pi
+    # With no residual each wrap loses only the spike's dead time: 2 rad/s for 80 ns of
+    # circuit time at tau_scale 1e5, i.e. 0.016 rad.
+    lost = 2.0 * odometer.reset.spike_width_s * odometer.theta.tau_scale
+    assert_close(split.pose[-1, 2] - v_start, 2.0 * dt - 2 * lost, rtol=1e-9)
