@@ -10,6 +10,7 @@ operation reports what it costs (``digital.count_ops``) and how many elements ov
 flag is inherited by everything computed from them.
 """
 
+import functools
 import math
 
 import equinox as eqx
@@ -130,6 +131,9 @@ def _same_format(a, b, op):
         )
 
 
+# Jitted (the format and modes are static): as one compiled program per format and shape,
+# a constant quantised at set-up costs one dispatch instead of a score of eager ops.
+@functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _quantize_raw(x, fmt, rounding, overflow):
     """Float64 ``x`` -> (raw, overflowed) in ``fmt``; NaN -> 0, +-inf -> saturated."""
     x = jnp.asarray(x, dtype=jnp.float64)
