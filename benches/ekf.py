@@ -9,6 +9,7 @@ own cost model (analog: bias currents, conversions and the digital update; fixed
 counted operations under the thesis's assumptions and an MSP430 data sheet).
 """
 
+import functools
 from dataclasses import dataclass, replace
 
 import equinox as eqx
@@ -114,6 +115,19 @@ def _run_all(filt, runs, keys):
     return jax.vmap(lambda r, k: filt.run(r, key=k))(runs, keys)
 
 
+# Jitted set-up: as one program each instead of hundreds of eagerly dispatched (and each
+# separately compiled) batched operations.
+@functools.partial(jax.jit, static_argnums=0)
+def _simulate_runs(scenario, keys):
+    return jax.vmap(lambda k: simulate_scenario(scenario, k))(keys)
+
+
+@eqx.filter_jit
+def _trimmed_dies(nominal, keys):
+    """Mismatched dies of the analog filter, each trimmed against the nominal one."""
+    return jax.vmap(lambda k: nominal.mismatch(k).trim(nominal))(keys)
+
+
 def _scores(results, runs):
     """Pooled position RMSE, mean NEES/NIS and the smallest eigenvalue over the runs."""
     mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(results, runs.truth)
@@ -169,7 +183,7 @@ def interval_scan(bank, scenario, run_keys, noise_keys, config):
     out = {}
     for m in config.measure_every:
         sc = replace(scenario, measure_every=m)
-        runs = jax.vmap(lambda k, sc=sc: simulate_scenario(sc, k))(run_keys)
+        runs = _simulate_runs(sc, run_keys)
         row = {"updates_per_s": 1.0 / (m * scenario.dt)}
         for name in ("float", "analog", "fixed_16"):
             if name not in bank:
@@ -214,7 +228,7 @@ def run(config: Config) -> BenchOutput:
     key = jax.random.key(config.seed)
     k_runs, k_noise, k_dies, k_long = jax.random.split(key, 4)
     run_keys = jax.random.split(k_runs, config.n_runs)
-    runs = jax.vmap(lambda k: simulate_scenario(scenario, k))(run_keys)
+    runs = _simulate_runs(scenario, run_keys)
     noise_keys = jax.random.split(k_noise, config.n_runs)
     bank = filters(scenario, config)
     results, scores = {}, {}
@@ -223,9 +237,7 @@ def run(config: Config) -> BenchOutput:
         scores[name] = {**_scores(results[name], runs), **_energy(name, filt, scenario)}
     # Mismatched analog dies, each trimmed, each on a share of the runs.
     nominal = bank["analog"]
-    dies = jax.vmap(lambda k: nominal.mismatch(k).trim(nominal))(
-        jax.random.split(k_dies, config.n_dies)
-    )
+    dies = _trimmed_dies(nominal, jax.random.split(k_dies, config.n_dies))
     per_die = max(config.n_runs // config.n_dies, 1)
     idx = jnp.arange(config.n_dies * per_die) % config.n_runs
     die_runs = jax.tree.map(lambda a: a[idx].reshape(config.n_dies, per_die, *a.shape[1:]), runs)
