@@ -13,7 +13,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from analog import fit, tune_shaper
-from benches import throughput as tp
 from benches._report import BenchOutput, Table
 from system import AnalogOdometer, odometry_closed_form, position_snr
 from system._calibration import (
@@ -33,6 +32,9 @@ THESIS_SNR_ESTIMATE = 45.0  # 5.4.2, quoted (2.2 % over 5 stages)
 THESIS_SNR_SPEC = 100.0
 
 
+NEEDS = ("throughput",)  # its cost figures are the throughput bench's, from the same run
+
+
 @dataclass(frozen=True)
 class Config:
     n_sequences: int = 8  # random command sequences
@@ -49,9 +51,6 @@ class Config:
     calibration_steps: int = 5
     tune_dies: int = 2  # noise draws of the end-to-end loss
     tune_steps: int = 10
-    throughput_instances: tuple = (1, 1000)
-    grad_dies: int = 16  # dies of the batched gradient-cost measurement
-    scipy_sequences: int = 2
     seed: int = 0
 
     @classmethod
@@ -61,7 +60,7 @@ class Config:
     @classmethod
     def quick(cls):
         """CI-sized: few dies and short sequences; block-level tuning only (the end-to-end
-        compile takes minutes) and no gradient timing (the throughput bench has it)."""
+        compile takes minutes)."""
         return cls(
             n_sequences=2,
             n_commands=10,
@@ -73,9 +72,6 @@ class Config:
             calibration_dies=0,
             tune_dies=1,
             tune_steps=0,
-            throughput_instances=(64,),
-            grad_dies=0,
-            scipy_sequences=1,
         )
 
     @classmethod
@@ -93,9 +89,6 @@ class Config:
             calibration_steps=1,
             tune_dies=1,
             tune_steps=0,
-            throughput_instances=(2,),
-            grad_dies=2,
-            scipy_sequences=1,
         )
 
 
@@ -212,37 +205,29 @@ def step_convergence(odometer, u, config):
     return out
 
 
-def throughput(odometer, u, dt, config):
-    """The headline cost figures of the odometry computer (the scaling study is the
-    throughput bench's): instance-steps (commands) per second of the batched simulation,
-    compile apart, against scipy's solve_ivp on the same circuit equations in the same run;
-    gradient over forward time for one sequence and for a batch of dies x sequences."""
-    die_keys = jax.random.split(jax.random.key(2), max(config.throughput_instances))
-    points = [(n, int(u.shape[1])) for n in config.throughput_instances]
-    measured = tp.scaling(odometer, die_keys, u[:1], dt, points)
-    scipy = tp.scipy_rate(odometer, u[: config.scipy_sequences], dt)
-    grads = {"single": None, "batched": None}
-    if config.grad_dies:
-        dies = tp.draw_dies(odometer, jax.random.split(jax.random.key(1), config.grad_dies))
-        grads = {
-            "single": tp.grad_cost(odometer, u[0], dt),
-            "batched": tp.batched_grad_cost(dies, u, dt),
-        }
-    best = max(v["instance_steps_per_s"] for v in measured.values())
+def throughput_summary(measured):
+    """The odometry computer's cost figures, as the throughput bench measured them in the
+    same run (one measurement, one number): instance-steps (commands) per second of the
+    batched simulation, compile apart, against scipy's solve_ivp on the same circuit
+    equations; gradient over forward time for dies x sequences and for one sequence."""
+    keys = (
+        "instance_steps_per_s",
+        "scipy_instance_steps_per_s",
+        "ratio_vs_scipy",
+        "grad_over_forward",
+        "grad_over_forward_single",
+    )
     return {
-        "by_instances": {str(n): v for (n, _), v in measured.items()},
-        "instance_steps_per_s": best,
-        "scipy": scipy,
-        "scipy_instance_steps_per_s": scipy["instance_steps_per_s"],
-        "ratio_vs_scipy": best / scipy["instance_steps_per_s"],
-        "grad_cost": grads,
-        "grad_over_forward": grads["batched"] and grads["batched"]["grad_over_forward"],
-        "grad_over_forward_single": grads["single"] and grads["single"]["grad_over_forward"],
-        "devices": [str(d) for d in jax.devices()],
+        **{k: measured[k] for k in keys},
+        "grad_cost": {"batched": measured["grad_batched"], "single": measured["grad"]},
+        "source": "throughput bench (results/throughput.json)",
     }
 
 
-def run(config: Config) -> BenchOutput:
+def run(config: Config, inputs) -> BenchOutput:
+    """``inputs``: bench name -> {"config": ..., "data": ...} for every name in NEEDS."""
+    if inputs is None or any(n not in inputs for n in NEEDS):
+        raise ValueError(f"odometry needs the results of {NEEDS} from the same run")
     key = jax.random.key(config.seed)
     _, k_dies, k_tune, k_noise = jax.random.split(key, 4)
     u = test_commands(config)
@@ -334,7 +319,7 @@ def run(config: Config) -> BenchOutput:
             "thesis_quoted": list(THESIS_ENERGY_J),
         },
         "operation_time_s": t_op,
-        "throughput": throughput(thesis, u, config.dt, config),
+        "throughput": throughput_summary(inputs["throughput"]["data"]),
     }
     return BenchOutput(
         data=data,

@@ -47,6 +47,9 @@ PROBE_FLAG = "--sharded-probe"
 READY = "compiled"  # what the probe child prints before it waits to time
 
 
+TIMED = True  # its figures are timings: it runs with the machine to itself
+
+
 @dataclass(frozen=True)
 class Config:
     instances: tuple = (1, 10, 100, 1000, 10_000)  # dies in the instance sweep
@@ -55,7 +58,9 @@ class Config:
     steps: tuple = (10, 100, 1000)  # commands in the steps sweep
     steps_instances: int = 10  # dies in the steps sweep
     scipy_sequences: int = 2  # solve_ivp runs of instance_steps commands (nominal die)
-    grad_steps: int = 10  # commands of the forward / gradient timing
+    grad_steps: int = 20  # commands of the forward / gradient timings
+    grad_dies: int = 16  # batched gradient timing: dies (own parameters each) ...
+    grad_sequences: int = 8  # ... x command sequences, the workload of tuning
     shard_devices: int = 2  # forced host devices of the sharded probe; 0 skips it
     shard_instances: int = 1000  # dies of the sharded probe (a multiple of shard_devices)
     shard_steps: int = 10
@@ -91,6 +96,8 @@ class Config:
             steps_instances=1,
             scipy_sequences=1,
             grad_steps=2,
+            grad_dies=2,
+            grad_sequences=1,
             shard_devices=0,
             min_run_s=0.0,
         )
@@ -265,9 +272,8 @@ def grad_cost(odometer, u, dt, *, min_run_s=0.2, workers=2):
         return _measure_grad(*jobs, odometer, int(u.shape[0]), min_run_s)
 
 
-def batched_grad_cost(dies, u, dt, *, min_run_s=0.2, workers=2):
-    """:func:`grad_cost` of the workload of calibration and tuning: the loss summed over a
-    batch of dies (leading axis), each on every sequence of ``u`` (S, K, 2)."""
+def _build_batched_grad(dies, u, dt, pool):
+    """Futures of the compiled loss and gradient of :func:`batched_grad_cost`."""
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
     params, static = eqx.partition(dies, eqx.is_array)
 
@@ -278,16 +284,26 @@ def batched_grad_cost(dies, u, dt, *, min_run_s=0.2, workers=2):
 
         return jnp.sum(jax.vmap(one)(eqx.combine(p, static)))
 
-    with ThreadPoolExecutor(workers) as pool:
-        jobs = pool.submit(_compiled, loss, params), pool.submit(_compiled, jax.grad(loss), params)
-        out = _measure_grad(*jobs, dies, int(u.shape[1]), min_run_s)
-    n_dies = int(jax.tree.leaves(params)[0].shape[0])
+    return pool.submit(_compiled, loss, params), pool.submit(_compiled, jax.grad(loss), params)
+
+
+def _batched_grad_data(jobs, dies, u, min_run_s):
+    out = _measure_grad(*jobs, dies, int(u.shape[1]), min_run_s)
+    n_dies = int(jax.tree.leaves(eqx.filter(dies, eqx.is_array))[0].shape[0])
     return {
         **out,
         "dies": n_dies,
         "sequences": int(u.shape[0]),
         "instances": n_dies * int(u.shape[0]),
     }
+
+
+def batched_grad_cost(dies, u, dt, *, min_run_s=0.2, workers=2):
+    """:func:`grad_cost` of the workload of calibration and tuning: the loss summed over a
+    batch of dies (leading axis), each on every sequence of ``u`` (S, K, 2)."""
+    with ThreadPoolExecutor(workers) as pool:
+        jobs = _build_batched_grad(dies, u, dt, pool)
+        return _batched_grad_data(jobs, dies, u, min_run_s)
 
 
 # -- the sharded probe (a child process with forced host devices) -------------------------
@@ -456,13 +472,15 @@ def _run(config, probe):
     points = config.points()
     die_keys = jax.random.split(k_dies, max(n for n, _ in points))
     u = command_sequences(k_u, 1, max(k for _, k in points))
-    u_grad = command_sequences(k_grad, 1, config.grad_steps)[0]
+    u_grad = command_sequences(k_grad, config.grad_sequences, config.grad_steps)
+    grad_dies = draw_dies(odometer, jax.random.split(k_grad, config.grad_dies))
     t0 = time.perf_counter()
     with ThreadPoolExecutor(config.compile_workers) as pool:
-        # The gradient compiles first: they need no dies, so they overlap the die draw.
-        grad_jobs = _build_grad(odometer, u_grad, config.dt, pool)
+        # The gradients compile first: they need no die sweep, so they overlap its draw.
+        grad_jobs = _build_grad(odometer, u_grad[0], config.dt, pool)
+        batched_jobs = _build_batched_grad(grad_dies, u_grad, config.dt, pool)
         built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool)
-        for job in [*built.values(), *grad_jobs]:
+        for job in [*built.values(), *grad_jobs, *batched_jobs]:
             job.result()
     compile_phase_s = time.perf_counter() - t0
     if probe is not None:
@@ -472,6 +490,7 @@ def _run(config, probe):
         "by_instances": {str(n): measured[(n, config.steps_for(n))] for n in config.instances},
         "by_steps": {str(k): measured[(config.steps_instances, k)] for k in config.steps},
         "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.min_run_s),
+        "grad_batched": _batched_grad_data(batched_jobs, grad_dies, u_grad, config.min_run_s),
         # Compiles run side by side (and beside the probe child's), so one compile's wall s
         # is longer than it would be alone; the phase is what a user waits for.
         "compile_phase_s": compile_phase_s,
@@ -483,7 +502,10 @@ def _run(config, probe):
     data["instance_steps_per_s"] = best
     data["scipy_instance_steps_per_s"] = data["scipy"]["instance_steps_per_s"]
     data["ratio_vs_scipy"] = best / data["scipy_instance_steps_per_s"]
-    data["grad_over_forward"] = data["grad"]["grad_over_forward"]
+    # The headline is the batched workload (what tuning and calibration run); one sequence
+    # is beside it, where the backward loop's overhead weighs more.
+    data["grad_over_forward"] = data["grad_batched"]["grad_over_forward"]
+    data["grad_over_forward_single"] = data["grad"]["grad_over_forward"]
     data["sharded"] = None if probe is None else probe.result()
     return data, odometer
 
@@ -516,7 +538,7 @@ def _sweep_table(title, rows, scipy):
 
 
 def _tables(d):
-    scipy, g, s = d["scipy_instance_steps_per_s"], d["grad"], d["scipy"]
+    scipy, g, s, b = d["scipy_instance_steps_per_s"], d["grad"], d["scipy"], d["grad_batched"]
     tables = [
         _sweep_table(
             "Monte Carlo cost vs instances (mismatched dies, noise on; "
@@ -534,7 +556,12 @@ def _tables(d):
                 ["ratio JAX / scipy", d["ratio_vs_scipy"]],
                 [f"forward s (one die, {g['steps']} steps)", g["forward_s"]],
                 ["gradient s (every parameter)", g["grad_s"]],
-                ["gradient / forward", g["grad_over_forward"]],
+                ["gradient / forward, one die", g["grad_over_forward"]],
+                [
+                    f"gradient / forward, {b['dies']} dies x {b['sequences']} sequences "
+                    "(target <= 3)",
+                    b["grad_over_forward"],
+                ],
                 ["compile s, forward", g["forward_compile_s"]],
                 ["compile s, gradient", g["grad_compile_s"]],
                 [f"compile phase s ({d['compile_workers']} at once, wall)", d["compile_phase_s"]],

@@ -61,9 +61,30 @@ def test_area_scaling_reaches_the_mismatched_devices(odometer):
     assert_close(big.mult_x.w_m, 4 * odometer.mult_x.w_m, rtol=1e-12)
 
 
+# The throughput bench's keys the odometry bench reports (its own run is tested there).
+MEASURED = {
+    "instance_steps_per_s": 2.0e4,
+    "scipy_instance_steps_per_s": 50.0,
+    "ratio_vs_scipy": 400.0,
+    "grad_over_forward": 2.9,
+    "grad_over_forward_single": 4.5,
+    "grad_batched": {"grad_over_forward": 2.9, "instances": 128},
+    "grad": {"grad_over_forward": 4.5},
+}
+
+
+def test_throughput_figures_are_the_throughput_bench_s():
+    t = bench.throughput_summary(MEASURED)
+    for key in ("instance_steps_per_s", "ratio_vs_scipy", "grad_over_forward"):
+        assert t[key] == MEASURED[key]
+    assert t["grad_cost"] == {"batched": MEASURED["grad_batched"], "single": MEASURED["grad"]}
+    with pytest.raises(ValueError, match="throughput"):
+        bench.run(bench.Config.tiny(), {})
+
+
 @pytest.mark.slow
 def test_tiny_run_has_the_documented_keys():
-    data = bench.run(bench.Config.tiny()).data
+    data = bench.run(bench.Config.tiny(), {"throughput": {"config": None, "data": MEASURED}}).data
     for key in ("thesis", "tuned"):
         assert isinstance(data["snr"][key], float)
     assert data["bias_current_count"] == len(data["bias_currents"]) == 25

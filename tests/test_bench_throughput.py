@@ -41,6 +41,7 @@ def test_tiny_run_has_the_documented_keys(tiny, tmp_path):
         "by_instances",
         "by_steps",
         "grad",
+        "grad_batched",
         "compile_phase_s",
         "compile_workers",
         "scipy",
@@ -48,6 +49,7 @@ def test_tiny_run_has_the_documented_keys(tiny, tmp_path):
         "scipy_instance_steps_per_s",
         "ratio_vs_scipy",
         "grad_over_forward",
+        "grad_over_forward_single",
         "sharded",
         "substeps_per_step",
         "devices",
@@ -78,8 +80,10 @@ def test_tiny_run_rates_follow_from_its_own_timings(tiny):
     s = d["scipy"]
     assert_close(d["scipy_instance_steps_per_s"], s["sequences"] * s["steps"] / s["run_s"])
     assert_close(d["ratio_vs_scipy"], best / d["scipy_instance_steps_per_s"])
-    g = d["grad"]
-    assert_close(d["grad_over_forward"], g["grad_s"] / g["forward_s"])
+    g, b = d["grad"], d["grad_batched"]
+    assert_close(d["grad_over_forward_single"], g["grad_s"] / g["forward_s"])
+    assert_close(d["grad_over_forward"], b["grad_s"] / b["forward_s"])
+    assert (b["dies"], b["sequences"], b["instances"]) == (2, 1, 2)
     table = tiny.tables[0].rows
     assert [r[0] for r in table] == [1, 2]
     assert_close(
