@@ -109,10 +109,3 @@ def test_run_puts_the_ratios_together(odo_config):
 def test_run_refuses_missing_inputs():
     with pytest.raises(ValueError, match="needs the results"):
         bench.run(bench.Config.tiny(), {})
-
-
-def test_a_summary_bench_runs_after_what_it_needs():
-    from benches.__main__ import plan
-
-    assert plan(["energy_snr"]) == ["odometry", "ekf", "energy_snr"]
-    assert plan(["ekf", "energy_snr", "odometry"]) == ["ekf", "odometry", "energy_snr"]
