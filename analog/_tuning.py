@@ -234,8 +234,9 @@ def trim_multiplier(mult, di_1_max, di_2_max, *, i_x_nominal=None, n_grid=9, ite
     def residual(z):
         return (with_knobs(z)(d1, d2) - target) / full_scale
 
-    z = jnp.zeros(4)
-    for _ in range(iterations):
+    def gauss_newton(_, z):
         r, jac = residual(z), jax.jacfwd(residual)(z)
-        z = z - jnp.linalg.solve(jac.T @ jac + 1e-12 * jnp.eye(4), jac.T @ r)
-    return with_knobs(z)
+        return z - jnp.linalg.solve(jac.T @ jac + 1e-12 * jnp.eye(4), jac.T @ r)
+
+    # A loop, not unrolled: one step's program, compiled once whatever ``iterations`` is.
+    return with_knobs(jax.lax.fori_loop(0, iterations, gauss_newton, jnp.zeros(4)))
