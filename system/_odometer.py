@@ -350,15 +350,10 @@ class AnalogOdometer(eqx.Module):
 
         def advance(volts, inputs):
             currents, ks = inputs
+            ks = [None] * len(xy_nodes) if ks is None else ks
             steps = [
-                getattr(self, block).step(v, i, h, key=None if ks is None else k)
-                for (_, block, _, _), v, i, k in zip(
-                    xy_nodes,
-                    volts,
-                    currents,
-                    [None] * len(xy_nodes) if ks is None else ks,
-                    strict=True,
-                )
+                getattr(self, block).step(v, i, h, key=k)
+                for (_, block, _, _), v, i, k in zip(xy_nodes, volts, currents, ks, strict=True)
             ]
             new = tuple(s.v for s in steps)
             return new, (jnp.any(jnp.stack([s.railed for s in steps])), new)
