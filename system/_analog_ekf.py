@@ -45,7 +45,7 @@ from analog._checks import check_positive_finite, concrete
 from system._calibration import trim_die
 from system._covariance_computer import CovarianceComputer
 from system._estimate import EKFResult
-from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands
+from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands, substep_windows
 
 ADC_FOM_J = 31e-12 / 2**8  # J per conversion step (Scott, Boser, Pister, JSSC 2003)
 CONVERSIONS_PER_UPDATE = 18  # read x, y, theta, 6 P entries; write the same nine
@@ -355,11 +355,8 @@ class AnalogEKF(eqx.Module):
     def _covariance_path(self, v6, step, h, key):
         """The P nodes over one command, driven by the odometer's currents at the half-step
         points of its :class:`system._odometer.CommandStep` ``step``."""
-
-        def windows(c):  # (start, middle, end) of each substep, shape (n, 3)
-            return jnp.stack([c[:-1:2], c[1::2], c[2::2]], axis=-1)
-
-        signals = tuple(windows(step.signals[n]) for n in ("i_cos", "i_sin", "i_xdot", "i_ydot"))
+        names = ("i_cos", "i_sin", "i_xdot", "i_ydot")
+        signals = tuple(substep_windows(step.signals[n]) for n in names)
         n = self.odometer.n_substeps
         keys = None if key is None else jax.random.split(key, n)
 

@@ -75,6 +75,12 @@ class OdometerState(NamedTuple):
     wraps: jax.Array
 
 
+def substep_windows(c):
+    """(start, middle, end) of each substep from values at the 2 n + 1 half-step points of
+    a command: shape (n, 3)."""
+    return jnp.stack([c[:-1:2], c[1::2], c[2::2]], axis=-1)
+
+
 class CommandStep(NamedTuple):
     """One command interval of the computer (see :meth:`AnalogOdometer._command`)."""
 
@@ -341,11 +347,9 @@ class AnalogOdometer(eqx.Module):
         v_th = jnp.concatenate([state.theta.v[None], path.state.v])
         sig = self.evaluate({**drive, "v_theta": v_th})
 
-        def simpson(c):  # each substep's mean current, shape (n,)
-            return (c[:-1:2] + 4.0 * c[1::2] + c[2::2]) / 6.0
-
+        simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0  # each substep's mean current
         xy_nodes = INTEGRATION_NODES[1:]
-        means = [simpson(sig[current]) for _, _, current, _ in xy_nodes]
+        means = [substep_windows(sig[current]) @ simpson for _, _, current, _ in xy_nodes]
         keys = None if k_xy is None else jax.random.split(k_xy, (n, len(xy_nodes)))
 
         def advance(volts, inputs):
@@ -364,7 +368,7 @@ class AnalogOdometer(eqx.Module):
         for mult_name, shaper_sig in (("mult_x", "i_cos"), ("mult_y", "i_sin")):
             mult = getattr(self, mult_name)
             out_of_range = out_of_range | mult.saturated(sig[shaper_sig], sig["i_v"])
-        saturated = out_of_range[:-1:2] | out_of_range[1::2] | out_of_range[2::2]
+        saturated = jnp.any(substep_windows(out_of_range), axis=-1)
         new = OdometerState(
             theta=end.state,
             **{node: v for (node, *_), v in zip(xy_nodes, volts, strict=True)},
