@@ -294,6 +294,22 @@ class CapacitorIntegrator(Block):
         railed = (v_next < self.v_rail_low) | (v_next > self.v_rail_high)
         return IntegratorStep(v=self.clip(v_next), railed=railed)
 
+    def steps(self, v0, di, dt_s, *, keys=None, i_shot_a=None):
+        """:meth:`step` repeated along the leading axis of ``di`` (A), from ``v0`` (V).
+
+        ``keys`` (one per step, or ``None``) and ``i_shot_a`` follow ``di``'s leading axis.
+
+        Returns:
+            :class:`IntegratorStep` with the node after each step and each step's ``railed``.
+        """
+
+        def one(v, inputs):
+            d, k, i_shot = inputs
+            out = self.step(v, d, dt_s, key=k, i_shot_a=i_shot)
+            return out.v, out
+
+        return jax.lax.scan(one, jnp.asarray(v0, dtype=float), (di, keys, i_shot_a))[1]
+
     # -- reset noise ----------------------------------------------------------------------
 
     def ktc_noise_rms(self):

@@ -64,6 +64,7 @@ INTEGRATION_NODES = (
     ("v_y", "y", "i_ydot", None),
 )
 DRIVE_SIGNALS = ("i_left", "i_right", "i_v", "i_omega")  # constant over a command
+BLOCK_COMMANDS = 64  # commands simulated together, vectorised (memory grows with it)
 
 
 class OdometerState(NamedTuple):
@@ -77,8 +78,8 @@ class OdometerState(NamedTuple):
 
 def substep_windows(c):
     """(start, middle, end) of each substep from values at the 2 n + 1 half-step points of
-    a command: shape (n, 3)."""
-    return jnp.stack([c[:-1:2], c[1::2], c[2::2]], axis=-1)
+    a command (the last axis of ``c``): shape (..., n, 3)."""
+    return jnp.stack([c[..., :-1:2], c[..., 1::2], c[..., 2::2]], axis=-1)
 
 
 class CommandStep(NamedTuple):
@@ -324,64 +325,86 @@ class AnalogOdometer(eqx.Module):
         return jnp.stack([x, y, theta])
 
     def _command(self, state, drive, h, key):
-        """One command interval: ``n_substeps`` steps of h circuit seconds at constant drive.
+        """One command interval: :meth:`_commands` for a single command (no leading axis)."""
+        keys = None if key is None else key[None]
+        steps = self._commands(state, {s: d[None] for s, d in drive.items()}, h, keys)
+        return jax.tree.map(lambda a: a[0], steps)
+
+    def _commands(self, state, drives, h, keys):
+        """K consecutive command intervals from ``state``, each ``n_substeps`` steps of h.
+
+        Args:
+            state: :class:`OdometerState` at the start of the first command.
+            drives: the :data:`DRIVE_SIGNALS` currents of each command, (K,) each, A.
+            h: substep, circuit s.
+            keys: (K,) one noise key per command, or ``None`` for the noiseless circuit.
 
         Returns:
-            :class:`CommandStep` (the state at its end, V_theta and every netlist current at
-            the 2 n + 1 half-step points, and the interval's out-of-range counts).
+            :class:`CommandStep` with a leading command axis: the state at the end of each
+            command, V_theta and every netlist current at its 2 n + 1 half-step points, and
+            its out-of-range counts.
         """
         nodes = {n[0]: n for n in INTEGRATION_NODES}
         _, th_int, th_in, th_reset = nodes["v_theta"]
         reset, integ = getattr(self, th_reset), getattr(self, th_int)
         n = self.n_substeps
-        k_theta, k_xy = (None, None) if key is None else jax.random.split(key)
-        # theta at the half-step points, each straight from the command's start. The points
-        # inside the command are noiseless: the node's shot noise (tens of uV) is far below
-        # what moves the shapers. The end state, which carries on, gets the interval's noise.
-        times = 0.5 * h * jnp.arange(1, 2 * n + 1, dtype=float)
-        path = reset.step_exact(integ, state.theta, drive[th_in], times)
-        if k_theta is None:
-            end = jax.tree.map(lambda a: a[-1], path)
+        if keys is None:
+            k_theta = k_xy = None
         else:
-            end = reset.step_exact(integ, state.theta, drive[th_in], times[-1], key=k_theta)
-        v_th = jnp.concatenate([state.theta.v[None], path.state.v])
-        sig = self.evaluate({**drive, "v_theta": v_th})
+            k_theta, k_xy = jax.vmap(jax.random.split, out_axes=1)(keys)
 
-        simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0  # each substep's mean current
-        xy_nodes = INTEGRATION_NODES[1:]
-        means = [substep_windows(sig[current]) @ simpson for _, _, current, _ in xy_nodes]
-        keys = None if k_xy is None else jax.random.split(k_xy, (n, len(xy_nodes)))
+        # The theta node first, command by command (a few scalar operations each): nothing
+        # on its path depends on x or y. Its state carries from command to command with the
+        # interval's noise; the half-step points inside a command are noiseless (the node's
+        # shot noise, tens of uV, is far below what moves the shapers).
+        def theta_chain(theta, inputs):
+            i, k = inputs
+            end = reset.step_exact(integ, theta, i, n * h, key=k)
+            return end.state, (theta, end.state, end.wraps)
 
-        def advance(volts, inputs):
-            currents, ks = inputs
-            ks = [None] * len(xy_nodes) if ks is None else ks
-            steps = [
-                getattr(self, block).step(v, i, h, key=k)
-                for (_, block, _, _), v, i, k in zip(xy_nodes, volts, currents, ks, strict=True)
-            ]
-            new = tuple(s.v for s in steps)
-            return new, (jnp.any(jnp.stack([s.railed for s in steps])), new)
+        _, (starts, ends, wraps) = jax.lax.scan(theta_chain, state.theta, (drives[th_in], k_theta))
+        times = 0.5 * h * jnp.arange(1, 2 * n + 1, dtype=float)
+        path = jax.vmap(lambda s, i: reset.step_exact(integ, s, i, times))(starts, drives[th_in])
+        v_th = jnp.concatenate([starts.v[:, None], path.state.v], axis=1)
 
-        start = tuple(getattr(state, node) for node, *_ in xy_nodes)
-        volts, (railed, xy_path) = jax.lax.scan(advance, start, (tuple(means), keys))
+        # Then the netlist once for every half-step point of every command, vectorised.
+        sig = self.evaluate({**{s: d[:, None] for s, d in drives.items()}, "v_theta": v_th})
         out_of_range = jnp.zeros(v_th.shape, bool)
         for mult_name, shaper_sig in (("mult_x", "i_cos"), ("mult_y", "i_sin")):
             mult = getattr(self, mult_name)
             out_of_range = out_of_range | mult.saturated(sig[shaper_sig], sig["i_v"])
-        saturated = jnp.any(substep_windows(out_of_range), axis=-1)
+        saturated = jnp.sum(jnp.any(substep_windows(out_of_range), axis=-1), axis=-1)
+
+        # Last, x and y: each substep advanced exactly for the Simpson mean of its current.
+        simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0
+        xy_nodes = INTEGRATION_NODES[1:]
+        means = [
+            (substep_windows(sig[current]) @ simpson).reshape(-1) for _, _, current, _ in xy_nodes
+        ]
+        xy_keys = [None] * len(xy_nodes)
+        if k_xy is not None:
+            split = jax.vmap(lambda k: jax.random.split(k, (n, len(xy_nodes))))(k_xy)
+            split = split.reshape(-1, len(xy_nodes))
+            xy_keys = [split[:, j] for j in range(len(xy_nodes))]
+        paths = [
+            getattr(self, block).steps(getattr(state, node), i, h, keys=k)
+            for (node, block, _, _), i, k in zip(xy_nodes, means, xy_keys, strict=True)
+        ]
+        railed = jnp.any(jnp.stack([p.railed for p in paths]), axis=0)
+        xy_path = tuple(p.v.reshape(-1, n) for p in paths)
         new = OdometerState(
-            theta=end.state,
-            **{node: v for (node, *_), v in zip(xy_nodes, volts, strict=True)},
-            wraps=state.wraps + end.wraps,
+            theta=ends,
+            **{node: p[:, -1] for (node, *_), p in zip(xy_nodes, xy_path, strict=True)},
+            wraps=state.wraps + jnp.cumsum(wraps),
         )
         return CommandStep(
             state=new,
             v_theta=v_th,
             signals=sig,
             xy_path=xy_path,
-            saturated=jnp.sum(saturated),
-            railed=jnp.sum(railed),
-            overrun=jnp.any(path.overrun),
+            saturated=saturated,
+            railed=jnp.sum(railed.reshape(-1, n), axis=-1),
+            overrun=jnp.any(path.overrun, axis=-1),
         )
 
     def simulate(self, u, dt, *, key=None, pose0=(0.0, 0.0, 0.0), record=False):
@@ -401,27 +424,43 @@ class AnalogOdometer(eqx.Module):
         """
         _check_commands(u, dt)
         u = jnp.asarray(u, dtype=float)
+        n_commands = u.shape[0]
         h = jnp.asarray(dt, dtype=float) / self.theta.tau_scale / self.n_substeps
         drives = self.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
         drives = {s: drives[s] for s in DRIVE_SIGNALS}
         state0 = self.initial_state(pose0)
+        keys = None
+        if key is not None:
+            keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jnp.arange(n_commands))
 
-        def command(state, inputs):
-            k, drive = inputs
-            ckey = None if key is None else jax.random.fold_in(key, k)
-            step = self._command(state, drive, h, ckey)
-            counts = jnp.stack([step.saturated, step.railed, step.overrun.astype(int)])
+        # Commands run in blocks of at most BLOCK_COMMANDS, each block vectorised, so that
+        # memory grows with the block, not the run. The last block is padded with copies of
+        # the last command, whose results are dropped.
+        block = min(n_commands, BLOCK_COMMANDS)
+        n_blocks = -(-n_commands // block)
+        pad = n_blocks * block - n_commands
+
+        def blocked(a):
+            a = jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]) if pad else a
+            return a.reshape(n_blocks, block, *a.shape[1:])
+
+        def run_block(state, inputs):
+            drive, k = inputs
+            steps = self._commands(state, drive, h, k)
+            last = jax.tree.map(lambda a: a[-1], steps.state)
+            counts = jnp.stack([steps.saturated, steps.railed, steps.overrun.astype(int)])
             trace = None
             if record:  # node voltages at the substep ends (the last one the noisy state)
-                v_th = step.v_theta[2::2].at[-1].set(step.state.theta.v)
-                trace = jnp.stack([v_th, *step.xy_path], axis=-1)
-            return step.state, (self.pose(step.state), step.state, counts, trace)
+                v_th = steps.v_theta[:, 2::2].at[:, -1].set(steps.state.theta.v)
+                trace = jnp.stack([v_th, *steps.xy_path], axis=-1)
+            return last, (steps.state, counts.T, trace)
 
-        # Rematerialise each command in the backward pass instead of storing its
-        # intermediates across the run: recomputing them costs less than the memory.
-        command = jax.checkpoint(command)
-        steps = jnp.arange(u.shape[0])
-        _, (poses, states, counts, trace) = jax.lax.scan(command, state0, (steps, drives))
+        inputs = jax.tree.map(blocked, (drives, keys))
+        _, per_block = jax.lax.scan(run_block, state0, inputs)
+        states, counts, trace = jax.tree.map(
+            lambda a: a.reshape(-1, *a.shape[2:])[:n_commands], per_block
+        )
+        poses = jax.vmap(self.pose)(states)
         pose = jnp.concatenate([self.pose(state0)[None], poses])
 
         def with_start(a0, a):

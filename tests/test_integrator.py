@@ -135,6 +135,25 @@ def test_hard_rails_clip_and_flag():
     assert not bool(back.railed)
 
 
+def test_steps_are_repeated_steps_noise_and_rails_included(key):
+    integ = CapacitorIntegrator.thesis(g_leak_s=1e-13, i_leak_a=1e-12)
+    di = jnp.concatenate([jnp.full(40, 2e-7), jnp.linspace(-5e-7, 5e-7, 40)])
+    keys = jax.random.split(key, di.shape[0])
+    run = integ.steps(4.0, di, 1e-6, keys=keys)
+    v, expected, railed = 4.0, [], []
+    for d, k in zip(di, keys, strict=True):
+        out = integ.step(v, d, 1e-6, key=k)
+        v = out.v
+        expected.append(v)
+        railed.append(out.railed)
+    assert_close(run.v, jnp.stack(expected), rtol=1e-15, atol=1e-15)
+    assert np.array_equal(run.railed, np.stack(railed)) and np.any(run.railed)
+    v = 4.0
+    for d in di:
+        v = integ.step(v, d, 1e-6).v
+    assert_close(integ.steps(4.0, di, 1e-6).v[-1], v, rtol=1e-15)
+
+
 def test_smooth_rails_are_close_and_differentiable():
     integ = CapacitorIntegrator.thesis(smooth_rails=True, rail_width_v=0.01)
     hard = CapacitorIntegrator.thesis()
