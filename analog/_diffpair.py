@@ -13,7 +13,9 @@ three effects it names as open:
   kappa(V) = kappa + kappa_slope (V - v_kappa_ref), psi is its integral, a quadratic.
 - Early effect of the tail source: I_tail = I_B (1 + dV_s / V_A), dV_s the shift of the
   common-source node from its value at V1 = V2 = v_kappa_ref. Signed: V_A > 0 for an NMOS
-  tail (node rises with the inputs), V_A < 0 for a PMOS tail from V_DD.
+  tail (node rises with the inputs), V_A < 0 for a PMOS tail from V_DD. ``None`` (the
+  default) is the ideal tail source of the thesis, I_tail = I_B, and costs nothing to
+  evaluate; V_A = inf gives the same currents through the general path (and can be fitted).
 - Inversion level: the tanh law holds in weak inversion only. The inversion coefficient
   IC = I_B / (I_spec W/L) of a device carrying the whole tail is reported; above 1 the
   pair is in moderate inversion (its real slope is lower than the tanh law says) and
@@ -42,6 +44,10 @@ from analog._process import UM
 THESIS_DEVICE = 3.6 * UM  # W = L = 3.6 um for every device of the shaper (thesis 6.3.1)
 
 
+def _optional_array(x):
+    return None if x is None else jnp.asarray(x, dtype=float)
+
+
 def degenerate(kappa):
     """Effective kappa of a source-degenerated device, kappa^2 / (1 + kappa) (6.3).
 
@@ -64,7 +70,8 @@ class DiffPair(Block):
         v_offset: input-referred offset in V (threshold mismatch of the two devices).
         kappa_slope: d kappa_eff / d V_g in 1/V (0: constant kappa).
         v_kappa_ref: gate voltage in V where kappa_eff is its nominal value.
-        early_voltage: signed Early voltage of the tail source in V (``inf``: ideal).
+        early_voltage: signed Early voltage of the tail source in V, or ``None`` for an
+            ideal tail (the default; ``inf`` is the same tail, modelled).
         w_m, l_m: device width and length in m (set mismatch and inversion level).
         i_spec_square: specific current of a W/L = 1 device in A.
         degenerated: static; source degeneration on (6.3).
@@ -81,7 +88,7 @@ class DiffPair(Block):
     v_offset: jax.Array = field_array(default=0.0)
     kappa_slope: jax.Array = field_array(default=0.0)
     v_kappa_ref: jax.Array = field_array(default=0.0)
-    early_voltage: jax.Array = field_array(default=jnp.inf)
+    early_voltage: jax.Array | None = eqx.field(default=None, converter=_optional_array)
     w_m: jax.Array = field_array(default=THESIS_DEVICE)
     l_m: jax.Array = field_array(default=THESIS_DEVICE)
     i_spec_square: jax.Array = field_array(default=70e-9)
@@ -97,7 +104,7 @@ class DiffPair(Block):
         check_finite("v_offset", self.v_offset, "V")
         check_finite("kappa_slope", self.kappa_slope, "1/V")
         check_finite("v_kappa_ref", self.v_kappa_ref, "V")
-        va = concrete(self.early_voltage)
+        va = None if self.early_voltage is None else concrete(self.early_voltage)
         if va is not None and (np.any(np.isnan(va)) or np.any(va == 0)):
             raise ValueError(
                 "early_voltage must be nonzero (V; +inf for an ideal tail); "
@@ -145,8 +152,28 @@ class DiffPair(Block):
         """True where IC < 1, i.e. where the tanh law is a good model."""
         return self.inversion_coefficient() < 1.0
 
+    def argument_polynomial(self, v_minus):
+        """(c0, c1, c2) with (psi(V1 + v_offset) - psi(v_minus)) / 2U_T = c0 + c1 u + c2 u^2,
+        u = V1 - v_minus: the tanh argument of (6.2) as a polynomial in the input's distance
+        from a fixed ``v_minus`` (V), so that it is formed without cancellation."""
+        two_ut = 2.0 * thermal_voltage(self.temperature_k)
+        s, r = self.v_offset, v_minus - self.v_kappa_ref
+        c0 = self.kappa_eff * s + 0.5 * self.kappa_slope * s * (s + 2.0 * r)
+        c1 = self.kappa_eff + self.kappa_slope * (s + r)
+        return c0 / two_ut, c1 / two_ut, 0.5 * self.kappa_slope / two_ut
+
+    def with_early_voltage(self, early_voltage=jnp.inf):
+        """The pair with its tail's Early effect modelled (``early_voltage`` V where it was
+        ideal), e.g. so that V_A can be fitted."""
+        if self.early_voltage is not None:
+            return self
+        return self.replace(early_voltage=jnp.broadcast_to(early_voltage, jnp.shape(self.i_bias)))
+
     def tail_current(self, v_plus, v_minus):
         """The tail current in A, including the Early effect of the tail source."""
+        if self.early_voltage is None:
+            shape = jnp.broadcast_shapes(jnp.shape(v_plus), jnp.shape(v_minus))
+            return jnp.broadcast_to(self.i_bias, jnp.broadcast_shapes(shape, self.i_bias.shape))
         u_t = thermal_voltage(self.temperature_k)
         psi1 = self.surface_potential(v_plus + self.v_offset)
         psi2 = self.surface_potential(v_minus)

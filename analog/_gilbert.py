@@ -151,9 +151,10 @@ class GilbertMultiplier(Block):
         u_t = thermal_voltage(self.temperature_k)
         # Gate voltage difference from the input diodes, then each core pair's tanh.
         dv_in = (u_t / self.kappa_in) * (jnp.log(xp) - jnp.log(xm)) + self.v_offset_in
-        dv = dv_in[..., None] - self.v_offset_core
-        t = jnp.tanh(self.kappa_core * dv / (2.0 * u_t))
-        return yp * t[..., 0] - ym * t[..., 1] + self.i_offset_out
+        gain = self.kappa_core / (2.0 * u_t)
+        t_a = jnp.tanh(gain * (dv_in - self.v_offset_core[..., 0]))
+        t_b = jnp.tanh(gain * (dv_in - self.v_offset_core[..., 1]))
+        return yp * t_a - ym * t_b + self.i_offset_out
 
     def bias_currents(self):
         """The two common-mode currents the cell sets for its inputs (A)."""

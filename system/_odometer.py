@@ -455,6 +455,8 @@ class AnalogOdometer(eqx.Module):
                 trace = jnp.stack([v_th, *steps.xy_path], axis=-1)
             return last, (steps.state, counts.T, trace)
 
+        if n_blocks > 1:  # the gradient recomputes each block rather than store them all
+            run_block = jax.checkpoint(run_block)
         inputs = jax.tree.map(blocked, (drives, keys))
         _, per_block = jax.lax.scan(run_block, state0, inputs)
         states, counts, trace = jax.tree.map(

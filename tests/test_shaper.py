@@ -139,6 +139,34 @@ def test_grad_matches_finite_differences():
         assert_close(grad.v_ref[i], fd, rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.parametrize("shaper_cls", [SineShaper, CosineShaper])
+def test_ideal_tail_path_and_its_derivative_equal_the_pairs_formula(shaper_cls, key):
+    """With ideal tails the shaper sums (6.4) through its own derivative rule; values,
+    reverse-mode and forward-mode derivatives must equal autodiff of the pairs' formula."""
+    shaper = analog.mismatch(key, shaper_cls.thesis(kappa_slope=0.04, v_kappa_ref=1.8))
+    v = jnp.linspace(0.9, 3.1, 41)
+
+    def fast(s, x):
+        return jnp.sum(jnp.sin(2e7 * s(x)))
+
+    def formula(s, x):
+        return jnp.sum(jnp.sin(2e7 * (jnp.sum(s.pair_currents(x), axis=-1) - s.i_sink)))
+
+    assert_close(fast(shaper, v), formula(shaper, v), rtol=1e-12)
+    g_fast, g_formula = (
+        jax.grad(fast, argnums=(0, 1))(shaper, v),
+        jax.grad(formula, argnums=(0, 1))(shaper, v),
+    )
+    for a, b in zip(jax.tree.leaves(g_fast), jax.tree.leaves(g_formula), strict=True):
+        assert_close(a, b, rtol=1e-10, atol=1e-12 * float(jnp.max(jnp.abs(b))) + 1e-300)
+    tangent = jnp.cos(3.0 * v)
+    jvp_fast = jax.jvp(lambda x: shaper(x), (v,), (tangent,))[1]
+    jvp_formula = jax.jvp(lambda x: jnp.sum(shaper.pair_currents(x), axis=-1), (v,), (tangent,))[1]
+    assert_close(jvp_fast, jvp_formula, rtol=1e-10, atol=1e-20)
+    modelled = shaper.replace(pairs=shaper.pairs.with_early_voltage())  # V_A = inf
+    assert_close(modelled(v), shaper(v), rtol=1e-12, atol=1e-20)
+
+
 def test_jit_vmap_equal_eager(key):
     shaper = CosineShaper.thesis()
     v = jnp.linspace(1.0, 3.0, 7)

@@ -99,6 +99,16 @@ def _physical(knob, p0, u):
     raise ValueError(f"unknown knob kind {knob.kind!r}")
 
 
+def _early_modelled(block):
+    """``block`` with its ideal tails (``early_voltage=None``) given V_A = inf, so that the
+    Early voltage is a parameter to fit and report."""
+    if isinstance(block, DiffPair):
+        return block.with_early_voltage()
+    if isinstance(block, TanhSumShaper):
+        return block.replace(pairs=block.pairs.with_early_voltage())
+    return block
+
+
 def _apply(block, knobs, values):
     leaves = tuple(
         _physical(k, jnp.asarray(k.get(block), dtype=float), v)
@@ -191,6 +201,7 @@ def kind_of(block):
 
 def parameters(block, knobs=None):
     """The fitted parameters of ``block`` as plain numbers (lists for per-pair values)."""
+    block = _early_modelled(block)
     knobs = default_knobs(block) if knobs is None else knobs
     out = {}
     for k in knobs:
@@ -241,6 +252,7 @@ def fit_sweep(
             With ``strict=False`` only a non-finite loss raises; the report's
             ``converged`` says the rest (benches record it rather than stop).
     """
+    block = _early_modelled(block)
     knobs = default_knobs(block) if knobs is None else tuple(knobs)
     x = jnp.asarray(sweep.inputs, dtype=float)
     y = jnp.asarray(sweep.output_a, dtype=float)
