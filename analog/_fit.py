@@ -119,6 +119,14 @@ def fit(
             updates, state = opt.update(grad, state, z, value=value, grad=grad, value_fn=objective)
         return optax.apply_updates(z, updates), state, value
 
+    # Give the initial state the exact types the step returns (optax initialises some
+    # counters weakly typed), so that the second step reuses the first one's executable.
+    out_state = jax.eval_shape(step, z, state)[1]
+    state = jax.tree.map(
+        lambda x, s: jax.lax.convert_element_type(x, s.dtype) if not s.weak_type else x,
+        state,
+        out_state,
+    )
     history = []
     iterator = range(steps)
     if progress:

@@ -161,11 +161,11 @@ def _measure(call, compile_s, instances, steps, min_run_s):
     return point, out
 
 
-def _point_inputs(odometer, die_keys, u, dt, points):
+def _point_inputs(odometer, die_keys, u, dt, points, dies=None):
     """Inputs of each (instances, steps) point: the first dies of one batch drawn once (so
     every point sees the same dies), the first commands of one sequence."""
     n_max = max(n for n, _ in points)
-    dies = draw_dies(odometer, die_keys[:n_max])
+    dies = draw_dies(odometer, die_keys[:n_max]) if dies is None else dies
     return {
         (n, k): (jax.tree.map(lambda x, n=n: x[:n], dies), u[:, :k], dt, die_keys[:n])
         for n, k in points
@@ -192,8 +192,8 @@ def scaling(odometer, die_keys, u, dt, points, *, min_run_s=0.2, workers=2):
     return _measure_points(_build_points(odometer, die_keys, u, dt, points, workers), min_run_s)
 
 
-def _build_points(odometer, die_keys, u, dt, points, workers=2, pool=None):
-    inputs = _point_inputs(odometer, die_keys, u, dt, sorted(set(points)))
+def _build_points(odometer, die_keys, u, dt, points, workers=2, pool=None, dies=None):
+    inputs = _point_inputs(odometer, die_keys, u, dt, sorted(set(points)), dies)
     if pool is None:
         with ThreadPoolExecutor(workers) as own:
             jobs = {p: own.submit(_compiled_mc, *a) for p, a in inputs.items()}
@@ -470,16 +470,19 @@ def _run(config, probe):
     k_u, k_dies, k_scipy, k_grad = jax.random.split(key, 4)
     odometer = AnalogOdometer.thesis()
     points = config.points()
-    die_keys = jax.random.split(k_dies, max(n for n, _ in points))
+    n_dies = max(config.grad_dies, *(n for n, _ in points))
+    die_keys = jax.random.split(k_dies, n_dies)
     u = command_sequences(k_u, 1, max(k for _, k in points))
     u_grad = command_sequences(k_grad, config.grad_sequences, config.grad_steps)
-    grad_dies = draw_dies(odometer, jax.random.split(k_grad, config.grad_dies))
+    # One draw (one compiled program) serves the sweep and the gradient's dies.
+    dies = draw_dies(odometer, die_keys)
+    grad_dies = jax.tree.map(lambda x: x[: config.grad_dies], dies)
     t0 = time.perf_counter()
     with ThreadPoolExecutor(config.compile_workers) as pool:
         # The gradients compile first: they need no die sweep, so they overlap its draw.
         grad_jobs = _build_grad(odometer, u_grad[0], config.dt, pool)
         batched_jobs = _build_batched_grad(grad_dies, u_grad, config.dt, pool)
-        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool)
+        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool, dies=dies)
         for job in [*built.values(), *grad_jobs, *batched_jobs]:
             job.result()
     compile_phase_s = time.perf_counter() - t0
