@@ -128,6 +128,49 @@ def _trimmed_dies(nominal, keys):
     return jax.vmap(lambda k: nominal.mismatch(k).trim(nominal))(keys)
 
 
+def _measured_every(runs, scenario):
+    """``runs`` (drawn with every range measured) as ``scenario`` measures them: the same
+    truth and noise, ranges kept every ``scenario.measure_every`` commands. What
+    :func:`system.simulate_scenario` draws from the same keys, without a new program."""
+    measured = jnp.broadcast_to(scenario.measured, runs.measured.shape)
+    return runs._replace(measured=measured, z=jnp.where(measured, runs.z, 0.0))
+
+
+@eqx.filter_jit
+def _run_dies(dies, runs, keys):
+    """Each die (leading axis of ``dies``) on its own runs (dies, runs per die, ...)."""
+    return jax.vmap(lambda f, r, k: jax.vmap(lambda rr, kk: f.run(rr, key=kk))(r, k))(
+        dies, runs, keys
+    )
+
+
+def _by_die(a, n_dies):
+    """Runs (leading axis) dealt to ``n_dies`` dies in order, cycling if there are fewer."""
+    per_die = max(a.shape[0] // n_dies, 1)
+    idx = jnp.arange(n_dies * per_die) % a.shape[0]
+    return a[idx].reshape(n_dies, per_die, *a.shape[1:])
+
+
+def _flat(tree):
+    return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), tree)
+
+
+def _run_analog(filt, runs, keys, n_dies):
+    """:func:`_run_all` of the nominal analog filter through the program of the mismatched
+    dies (the filter repeated ``n_dies`` times, the runs dealt out as to the dies): one
+    compiled program serves both. Falls back to :func:`_run_all` where the runs do not
+    deal out evenly."""
+    n_runs = runs.u.shape[0]
+    if n_runs % n_dies:
+        return _run_all(filt, runs, keys)
+    arrays, static = eqx.partition(filt, eqx.is_array)
+    repeated = eqx.combine(
+        jax.tree.map(lambda a: jnp.broadcast_to(a, (n_dies, *a.shape)), arrays), static
+    )
+    by_die = jax.tree.map(lambda a: _by_die(a, n_dies), (runs, keys))
+    return _flat(_run_dies(repeated, *by_die))
+
+
 def _scores(results, runs):
     """Pooled position RMSE, mean NEES/NIS and the smallest eigenvalue over the runs."""
     mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(results, runs.truth)
@@ -177,18 +220,22 @@ def _energy(name, filt, scenario):
     return {"energy_j_per_update": None, "energy_j_per_s": None}  # float64: not a device
 
 
-def interval_scan(bank, scenario, run_keys, noise_keys, config):
-    """RMSE and energy against the measurement interval: the same truth (same keys), ranges
-    kept every ``m``-th command. The runs' ``measured`` mask is data, so no recompile."""
+def interval_scan(bank, scenario, every, noise_keys, config):
+    """RMSE and energy against the measurement interval: the same truth (``every``: the
+    runs with every range measured), ranges kept every ``m``-th command. The runs'
+    ``measured`` mask is data, so no recompile."""
     out = {}
     for m in config.measure_every:
         sc = replace(scenario, measure_every=m)
-        runs = _simulate_runs(sc, run_keys)
+        runs = _measured_every(every, sc)
         row = {"updates_per_s": 1.0 / (m * scenario.dt)}
         for name in ("float", "analog", "fixed_16"):
             if name not in bank:
                 continue
-            res = _run_all(bank[name], runs, noise_keys)
+            if name == "analog":
+                res = _run_analog(bank[name], runs, noise_keys, config.n_dies)
+            else:
+                res = _run_all(bank[name], runs, noise_keys)
             mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(res, runs.truth)
             row[name] = {"rmse_m": float(jnp.sqrt(jnp.mean(mse))), **_energy(name, bank[name], sc)}
         if "fixed_16" in row:
@@ -228,25 +275,25 @@ def run(config: Config) -> BenchOutput:
     key = jax.random.key(config.seed)
     k_runs, k_noise, k_dies, k_long = jax.random.split(key, 4)
     run_keys = jax.random.split(k_runs, config.n_runs)
-    runs = _simulate_runs(scenario, run_keys)
+    # One set of runs drawn with every range measured serves every measurement interval.
+    every = _simulate_runs(replace(scenario, measure_every=1), run_keys)
+    runs = _measured_every(every, scenario)
     noise_keys = jax.random.split(k_noise, config.n_runs)
     bank = filters(scenario, config)
     results, scores = {}, {}
     for name, filt in bank.items():
-        results[name] = _run_all(filt, runs, noise_keys)
+        if name == "analog":
+            results[name] = _run_analog(filt, runs, noise_keys, config.n_dies)
+        else:
+            results[name] = _run_all(filt, runs, noise_keys)
         scores[name] = {**_scores(results[name], runs), **_energy(name, filt, scenario)}
     # Mismatched analog dies, each trimmed, each on a share of the runs.
     nominal = bank["analog"]
     dies = _trimmed_dies(nominal, jax.random.split(k_dies, config.n_dies))
-    per_die = max(config.n_runs // config.n_dies, 1)
-    idx = jnp.arange(config.n_dies * per_die) % config.n_runs
-    die_runs = jax.tree.map(lambda a: a[idx].reshape(config.n_dies, per_die, *a.shape[1:]), runs)
-    die_keys = noise_keys[idx].reshape(config.n_dies, per_die)
-    die_results = eqx.filter_jit(
-        jax.vmap(lambda f, r, k: jax.vmap(lambda rr, kk: f.run(rr, key=kk))(r, k))
-    )(dies, die_runs, die_keys)
-    flat = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), die_results)
-    flat_runs = jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), die_runs)
+    die_runs, die_keys = (
+        jax.tree.map(lambda a: _by_die(a, config.n_dies), t) for t in (runs, noise_keys)
+    )
+    flat, flat_runs = _flat(_run_dies(dies, die_runs, die_keys)), _flat(die_runs)
     scores["analog_mismatch"] = {
         **_scores(flat, flat_runs),
         **_energy("analog", nominal, scenario),
@@ -259,7 +306,7 @@ def run(config: Config) -> BenchOutput:
         steps = config.long_steps_analog if name == "analog" else config.long_steps
         if steps:
             long[name] = long_run_min_eig(filt, scenario, steps, k_long)
-    scan = interval_scan(bank, scenario, run_keys, noise_keys, config)
+    scan = interval_scan(bank, scenario, every, noise_keys, config)
     headline = _headline(scores, scan)
     data = {
         "scenario": {

@@ -277,7 +277,9 @@ def run(config: Config, inputs) -> BenchOutput:
         }
     # A spin at full omega (2 rad/s for K dt s) wraps theta every pi s: the random
     # sequences above rarely wrap, so this is where the reset's fixed dead time shows.
-    spin = jnp.broadcast_to(jnp.array([-1.0, 1.0]), (1, config.n_commands, 2))
+    # Shaped like the test commands (every sequence the spin), so that it runs on the
+    # nominal SNR's compiled program; sequence 0 is read.
+    spin = jnp.broadcast_to(jnp.array([-1.0, 1.0]), u.shape)
     spin_ref = odometry_closed_form(spin[0], dt=config.dt)
 
     def spin_error(o):

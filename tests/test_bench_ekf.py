@@ -1,11 +1,14 @@
 """The EKF bench's pieces against direct computation, and its tiny run (slow)."""
 
+from dataclasses import replace
+
+import jax
 import pytest
 from conftest import assert_close
 
 from benches import ekf as bench
 from digital import FixedPointEKF
-from system import AnalogEKF, Scenario
+from system import AnalogEKF, AnalogOdometer, Scenario
 
 SCENARIO = Scenario(n_commands=10, measure_every=2)
 
@@ -42,6 +45,28 @@ def test_headline_compares_with_the_issue_targets():
     assert_close(h["fixed_16_energy_over_analog"], 20.0, rtol=1e-12)
     assert h["target_met"] and not h["target_met_mismatch"]  # 1.55 > 1.5
     assert h["measure_every_meeting_target"] == [4]
+
+
+def test_interval_runs_are_the_runs_drawn_with_that_interval():
+    keys = jax.random.split(jax.random.key(3), 2)
+    every = bench._simulate_runs(replace(SCENARIO, measure_every=1), keys)
+    for m in (1, 2, 3):
+        sc = replace(SCENARIO, measure_every=m)
+        got, drawn = bench._measured_every(every, sc), bench._simulate_runs(sc, keys)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(drawn), strict=True):
+            assert_close(a, b, rtol=0.0, atol=0.0)
+
+
+def test_nominal_analog_through_the_die_program_equals_a_plain_batch():
+    sc = Scenario(n_commands=6)
+    keys = jax.random.split(jax.random.key(4), 4)
+    runs = bench._simulate_runs(sc, keys)
+    filt = AnalogEKF.from_scenario(sc, odometer=AnalogOdometer.thesis(sc.motor_map, n_substeps=4))
+    direct = bench._run_all(filt, runs, keys)
+    for n_dies in (2, 3):  # 3 does not divide 4 runs: the plain batch is used
+        got = bench._run_analog(filt, runs, keys, n_dies)
+        assert_close(got.x, direct.x, rtol=1e-13, atol=1e-15)
+        assert_close(got.p, direct.p, rtol=1e-13, atol=1e-18)
 
 
 @pytest.mark.slow
