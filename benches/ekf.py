@@ -33,6 +33,7 @@ from system import (
     scaled_area,
     simulate_scenario,
 )
+from system._scenario import circling_commands
 
 PRESETS = ("thesis", "datasheet")  # digital energy models, both filters priced alike
 HEADLINE_PRESET = "thesis"  # the thesis's own assumptions (5 cycles/op, 100 uA/MHz, 3 V)
@@ -254,12 +255,10 @@ def interval_scan(bank, scenario, every, noise_keys, config):
 
 def long_run_min_eig(filt, scenario, steps, key):
     """Smallest eigenvalue and largest asymmetry of P over one run of ``steps`` commands
-    that keep the robot circling near its start (duty (0.2, 0.6) +- 0.2: radius ~0.1 m),
-    so that a long run stays inside every variant's position range and the beacon's
-    neighbourhood; random commands would random-walk metres away over 1e5 commands."""
+    that keep the robot circling near its start (:func:`system._scenario.circling_commands`)."""
     long = replace(scenario, n_commands=steps, truth_substeps=1)
     k_u, k_run = jax.random.split(key)
-    u = jnp.asarray([0.2, 0.6]) + jax.random.uniform(k_u, (steps, 2), minval=-0.2, maxval=0.2)
+    u = circling_commands(k_u, steps)
     run = simulate_scenario(long, k_run, u=u)
     result = eqx.filter_jit(lambda f, r: f.run(r, key=key))(filt, run)
     return {

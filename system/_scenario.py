@@ -133,6 +133,15 @@ def random_commands(key, n_commands):
     return jax.random.uniform(key, (n_commands, 2), minval=-1.0, maxval=1.0)
 
 
+def circling_commands(key, n_commands):
+    """Duty cycles (0.2, 0.6) +- 0.2 uniform, (n_commands, 2): the robot circles near its
+    start (radius ~0.1 m), so that a long run stays inside every filter's position range
+    and the beacon's neighbourhood; random commands would random-walk metres away."""
+    return jnp.asarray([0.2, 0.6]) + jax.random.uniform(
+        key, (n_commands, 2), minval=-0.2, maxval=0.2
+    )
+
+
 def simulate(scenario, key, u=None):
     """Draw a ground-truth run of ``scenario`` from ``key`` (jit/vmap over keys work).
 

@@ -71,6 +71,23 @@ def test_kappa_slope_and_early_effect_match_device_equations():
         assert_close(pair.tail_current(v1, v2), i1 + i2, rtol=1e-8)
 
 
+def test_argument_polynomial_and_ideal_tail():
+    pair = DiffPair(i_bias=60e-9, kappa=0.7, kappa_slope=-0.08, v_kappa_ref=1.7, v_offset=4e-3)
+    v1, v_minus = np.linspace(0.5, 3.5, 61), 2.2
+    c0, c1, c2 = pair.argument_polynomial(v_minus)
+    u = v1 - v_minus
+    two_ut = 2.0 * float(thermal_voltage(300.0))
+    direct = (pair.surface_potential(v1 + pair.v_offset) - pair.surface_potential(v_minus)) / two_ut
+    assert_close(c0 + c1 * u + c2 * u**2, direct, rtol=1e-12, atol=1e-13)
+    # The ideal tail (None, the default) is I_B exactly, and V_A = inf gives the same pair.
+    assert pair.early_voltage is None
+    assert_close(pair.tail_current(v1, v_minus), np.full_like(v1, 60e-9), rtol=0.0)
+    modelled = pair.with_early_voltage()
+    assert float(modelled.early_voltage) == np.inf
+    assert_close(modelled(v1, v_minus), pair(v1, v_minus), rtol=1e-14, atol=1e-22)
+    assert pair.with_early_voltage(10.0).with_early_voltage(5.0).early_voltage == 10.0
+
+
 def test_small_signal_slope_is_i_bias_lambda():
     pair = DiffPair.thesis()
     gm = jax.grad(lambda v: pair(v, 2.0))(2.0)

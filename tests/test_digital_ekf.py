@@ -18,7 +18,7 @@ from conftest import assert_close
 import digital  # noqa: F401  (float64 on)
 from digital._ekf import FixedPointEKF
 from system._estimate import position_rmse
-from system._scenario import Scenario, simulate
+from system._scenario import Scenario, circling_commands, simulate
 
 SCENARIO = Scenario()
 K = SCENARIO.n_commands
@@ -127,8 +127,7 @@ def _circling(seed, n, n_runs):
 
     def one(k):
         k_u, k_run = jax.random.split(k)
-        u = jnp.asarray([0.2, 0.6]) + jax.random.uniform(k_u, (n, 2), minval=-0.2, maxval=0.2)
-        return simulate(sc, k_run, u=u)
+        return simulate(sc, k_run, u=circling_commands(k_u, n))
 
     return sc, jax.vmap(one)(keys)
 
