@@ -177,7 +177,7 @@ def _scores(results, runs):
     mse = jax.vmap(lambda r, t: position_rmse(r, t) ** 2)(results, runs.truth)
     e = jax.vmap(nees)(results, runs.truth)
     q = jax.vmap(nis)(results)
-    n_updates = jnp.sum(results.updated)
+    n_updates = jnp.sum(results.updated).astype(float)
     return {
         "rmse_m": float(jnp.sqrt(jnp.mean(mse))),
         "nees": float(jnp.mean(e)),
