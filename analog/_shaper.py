@@ -98,8 +98,8 @@ class TanhSumShaper(Block):
     def __call__(self, v_theta):
         """dI_out in A for V_theta in V (any shape)."""
         v_theta = jnp.asarray(v_theta, dtype=float)
-        weights = np.asarray(self.signs, dtype=float) * self.pairs.i_bias
         if self.pairs.early_voltage is None:  # ideal tails: (6.4) as it stands
+            weights = np.asarray(self.signs, dtype=float) * self.pairs.i_bias
             c0, c1, c2 = self.pairs.argument_polynomial(self.v_ref)
             return _tanh_sum(v_theta, self.v_ref, c0, c1, c2, weights) - self.i_sink
         return self.pair_currents(v_theta) @ np.ones(self.n_pairs) - self.i_sink

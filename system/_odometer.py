@@ -6,15 +6,19 @@ from which) and :data:`INTEGRATION_NODES` (which capacitor integrates which curr
 simulator walks those tables, so the computer is visibly its blocks, not a re-derivation.
 
 Time stepping (circuit time, commands piecewise constant): each command interval is cut
-into ``n_substeps`` steps of h. Over a command the theta node gets a constant current, so
-:meth:`ModulusReset.step_exact` gives its voltage at every half-step point directly from
-the command's start, reset and dead time included. The netlist is then walked once for all
-2 n + 1 points (the shapers and multipliers vectorised over time, each point's currents
-shared by the two substeps that meet there), and the x and y nodes are advanced exactly
-for the Simpson-rule mean of their currents over each substep: fourth-order accurate
-between resets (a reset costs O(h) locally, once per turn). Nothing in a command's theta
-path depends on x or y, which is what lets the expensive part run as one vectorised
-evaluation instead of a chain of small ones; its gradient is correspondingly cheap.
+into ``n_substeps`` steps of h. Commands are simulated in blocks of up to
+:data:`BLOCK_COMMANDS`, each block in three vectorised stages
+(:meth:`AnalogOdometer._commands`). Over a command the theta node gets a constant
+current, so :meth:`ModulusReset.step_exact` carries its state from command to command
+and gives its voltage at every half-step point of a command directly from the command's
+start, reset and dead time included. The netlist is then walked once for all 2 n + 1
+points of every command of the block (the shapers and multipliers vectorised, each
+point's currents shared by the two substeps that meet there), and the x and y nodes are
+advanced exactly for the Simpson-rule mean of their currents over each substep:
+fourth-order accurate between resets (a reset costs O(h) locally, once per turn).
+Nothing on the theta path depends on x or y, which is what lets the expensive part run
+as one large vectorised evaluation instead of a chain of small ones; its gradient is
+correspondingly cheap.
 
 One reset per command is resolved: a second one needs the theta node to sweep its whole
 reset span (about one turn) within a single command, nearly a second of full-rate turning
