@@ -107,7 +107,7 @@ class DiffPair(Block):
         va = None if self.early_voltage is None else concrete(self.early_voltage)
         if va is not None and (np.any(np.isnan(va)) or np.any(va == 0)):
             raise ValueError(
-                "early_voltage must be nonzero (V; +inf for an ideal tail); "
+                "early_voltage must be nonzero (V; None for an ideal tail); "
                 f"got {self.early_voltage}"
             )
         check_positive("w_m", self.w_m, "m")

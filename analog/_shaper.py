@@ -102,7 +102,13 @@ class TanhSumShaper(Block):
             weights = np.asarray(self.signs, dtype=float) * self.pairs.i_bias
             c0, c1, c2 = self.pairs.argument_polynomial(self.v_ref)
             return _tanh_sum(v_theta, self.v_ref, c0, c1, c2, weights) - self.i_sink
+        # A product, not a sum over the short pairs axis: XLA on CPU reduces that slowly.
         return self.pair_currents(v_theta) @ np.ones(self.n_pairs) - self.i_sink
+
+    def with_early_voltage(self, early_voltage=jnp.inf):
+        """The shaper with its pairs' Early effect modelled (see
+        :meth:`DiffPair.with_early_voltage`)."""
+        return self.replace(pairs=self.pairs.with_early_voltage(early_voltage))
 
     def of_angle(self, theta_rad):
         """dI_out in A for an angle in rad, through the angle map."""

@@ -95,7 +95,7 @@ def with_pair(shaper, pair):
     """The shaper with every pair's tail, kappa, kappa slope and Early voltage taken from a
     single fitted pair (offsets zero): does a pair-level fit predict the shaper?"""
     n = shaper.n_pairs
-    shaper = shaper.replace(pairs=shaper.pairs.with_early_voltage())
+    shaper = shaper.with_early_voltage()
     pair = pair.with_early_voltage()
     fields = (pair.i_bias, pair.kappa, pair.kappa_slope, pair.early_voltage)
     return eqx.tree_at(

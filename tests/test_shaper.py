@@ -163,7 +163,7 @@ def test_ideal_tail_path_and_its_derivative_equal_the_pairs_formula(shaper_cls, 
     jvp_fast = jax.jvp(lambda x: shaper(x), (v,), (tangent,))[1]
     jvp_formula = jax.jvp(lambda x: jnp.sum(shaper.pair_currents(x), axis=-1), (v,), (tangent,))[1]
     assert_close(jvp_fast, jvp_formula, rtol=1e-10, atol=1e-20)
-    modelled = shaper.replace(pairs=shaper.pairs.with_early_voltage())  # V_A = inf
+    modelled = shaper.with_early_voltage()  # V_A = inf
     assert_close(modelled(v), shaper(v), rtol=1e-12, atol=1e-20)
 
 

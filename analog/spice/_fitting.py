@@ -102,10 +102,8 @@ def _physical(knob, p0, u):
 def _early_modelled(block):
     """``block`` with its ideal tails (``early_voltage=None``) given V_A = inf, so that the
     Early voltage is a parameter to fit and report."""
-    if isinstance(block, DiffPair):
+    if isinstance(block, DiffPair | TanhSumShaper):
         return block.with_early_voltage()
-    if isinstance(block, TanhSumShaper):
-        return block.replace(pairs=block.pairs.with_early_voltage())
     return block
 
 
