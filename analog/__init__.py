@@ -39,6 +39,7 @@ from analog._noise import (  # noqa: E402
     thermal_noise_psd_voltage,
     white_noise,
 )
+from analog._normals import Normals, draw_normals, step_normals  # noqa: E402
 from analog._process import Process, mismatch  # noqa: E402
 from analog._reset import ModulusReset, ModulusState, ModulusStep  # noqa: E402
 from analog._rng import (  # noqa: E402
@@ -76,6 +77,7 @@ __all__ = [
     "ModulusReset",
     "ModulusState",
     "ModulusStep",
+    "Normals",
     "Process",
     "RegisterState",
     "ScaledSum",
@@ -84,6 +86,7 @@ __all__ = [
     "TanhSumShaper",
     "ThermalNoiseRNG",
     "degenerate",
+    "draw_normals",
     "droop_rate_from_leakage",
     "fit",
     "fit_flicker",
@@ -99,6 +102,7 @@ __all__ = [
     "shot_noise",
     "shot_noise_psd",
     "size_capacitance",
+    "step_normals",
     "thermal_noise_psd_current",
     "thermal_noise_psd_voltage",
     "thermal_voltage",

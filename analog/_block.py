@@ -12,6 +12,8 @@ import dataclasses
 import equinox as eqx
 import jax.numpy as jnp
 
+from analog._normals import draw_normals
+
 
 def field_array(**kwargs):
     """A parameter field stored as a float64 array (so ``grad`` and ``vmap`` reach it)."""
@@ -29,11 +31,17 @@ class Block(eqx.Module):
         """
 
     @abc.abstractmethod
-    def mismatch(self, key, process):
-        """A copy of the block with device mismatch drawn from ``key`` (Pelgrom scaling).
+    def mismatch_from(self, normals, process):
+        """A copy of the block with device mismatch from standard normals (Pelgrom scaling).
 
-        ``process`` is an :class:`analog.Process` giving the matching coefficients.
+        ``normals`` is an :class:`analog.Normals` the block takes its numbers from, in a
+        fixed order; ``process`` an :class:`analog.Process` giving the matching
+        coefficients. Composites pass one ``normals`` through all their blocks.
         """
+
+    def mismatch(self, key, process):
+        """A copy of the block with device mismatch drawn from ``key`` (one random draw)."""
+        return draw_normals(key, lambda normals: self.mismatch_from(normals, process))
 
     def replace(self, **changes):
         """A copy with some parameters replaced (validated like a new block).

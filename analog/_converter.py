@@ -64,10 +64,10 @@ class ModeConverter(Block):
     def bias_currents(self):
         return jnp.ravel(self.i_full_scale)
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         shape = jnp.shape(self.i_full_scale)
         factor = process.current_factor(
-            key, shape, self.w_m * self.l_m, self.kappa, self.temperature_k
+            normals, shape, self.w_m * self.l_m, self.kappa, self.temperature_k
         )
         return self.replace(gain_error=(1.0 + self.gain_error) * factor - 1.0)
 
@@ -112,9 +112,9 @@ class ScaledSum(Block):
         """Mirrors carry the signal: no bias current of their own."""
         return jnp.zeros((0,))
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Each ratio's output device against its input device (Pelgrom, weak inversion)."""
         factor = process.current_factor(
-            key, jnp.shape(self.ratio), self.w_m * self.l_m, self.kappa, self.temperature_k
+            normals, jnp.shape(self.ratio), self.w_m * self.l_m, self.kappa, self.temperature_k
         )
         return self.replace(ratio=self.ratio * factor)

@@ -202,11 +202,10 @@ class DiffPair(Block):
     def bias_currents(self):
         return jnp.ravel(self.i_bias)
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Offset from the two input devices' dV_T; tail error from its source's dV_T, dbeta."""
-        k_off, k_tail = jax.random.split(key)
         shape = jnp.shape(self.i_bias)
         area = self.w_m * self.l_m
-        d_offset = jnp.sqrt(2.0) * process.threshold_shift(k_off, shape, area)
-        tail = process.current_factor(k_tail, shape, area, self.kappa, self.temperature_k)
+        d_offset = jnp.sqrt(2.0) * process.threshold_shift(normals, shape, area)
+        tail = process.current_factor(normals, shape, area, self.kappa, self.temperature_k)
         return self.replace(v_offset=self.v_offset + d_offset, i_bias=self.i_bias * tail)

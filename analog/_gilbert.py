@@ -160,17 +160,17 @@ class GilbertMultiplier(Block):
         """The two common-mode currents the cell sets for its inputs (A)."""
         return jnp.stack([self.i_x, self.i_y]).ravel()
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Diode and core-pair threshold offsets; common-mode source errors."""
-        k_in, k_core, k_x, k_y = jax.random.split(key, 4)
         area = self.w_m * self.l_m
         pair_sigma = jnp.sqrt(2.0)
         return self.replace(
             v_offset_in=self.v_offset_in
-            + pair_sigma * process.threshold_shift(k_in, jnp.shape(self.v_offset_in), area),
+            + pair_sigma * process.threshold_shift(normals, jnp.shape(self.v_offset_in), area),
             v_offset_core=self.v_offset_core
-            + pair_sigma * process.threshold_shift(k_core, jnp.shape(self.v_offset_core), area),
-            i_x=self.i_x * process.current_factor(k_x, (), area, self.kappa_in, self.temperature_k),
+            + pair_sigma * process.threshold_shift(normals, jnp.shape(self.v_offset_core), area),
+            i_x=self.i_x
+            * process.current_factor(normals, (), area, self.kappa_in, self.temperature_k),
             i_y=self.i_y
-            * process.current_factor(k_y, (), area, self.kappa_core, self.temperature_k),
+            * process.current_factor(normals, (), area, self.kappa_core, self.temperature_k),
         )

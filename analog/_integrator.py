@@ -53,6 +53,7 @@ from analog._checks import (
     concrete,
 )
 from analog._constants import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
+from analog._normals import step_normals
 
 _SERIES_BELOW = 1e-3  # |x| under which phi and psi use their series (truncation < 1e-16)
 
@@ -271,11 +272,12 @@ class CapacitorIntegrator(Block):
         """|dI| + |i_leak|: the least shot current a differential input ``di`` can carry."""
         return jnp.abs(di) + jnp.abs(self.i_leak_a)
 
-    def step(self, v, di, dt_s, *, key=None, i_shot_a=None):
+    def step(self, v, di, dt_s, *, key=None, normal=None, i_shot_a=None):
         """Advance the node by ``dt_s`` circuit seconds of constant input ``di`` (A).
 
         Exact for constant ``di`` (leak included), then clipped at the rails. With ``key``
-        the integrated noise is added before the clip. ``i_shot_a`` is the current whose
+        the integrated noise is added before the clip (or with ``normal``, standard normals
+        shaped like the node, drawn by the caller). ``i_shot_a`` is the current whose
         shot noise is integrated, |I+| + |I-| (+ |i_leak|) in A: pass it where the branch
         currents are known (a differential pair's branches sum to its tail current); it
         defaults to |di| + |i_leak|, the least it can be (one branch idle).
@@ -286,29 +288,31 @@ class CapacitorIntegrator(Block):
         check_positive("dt_s", dt_s, "circuit s")
         check_finite("dt_s", dt_s, "circuit s")
         v_next = self.free_response(v, di, dt_s)
-        if key is not None:
+        if key is not None or normal is not None:
             if i_shot_a is None:
                 i_shot_a = self.default_shot_current(di)
             rms = self.noise_rms(dt_s, i_shot_a)
-            v_next = v_next + rms * jax.random.normal(key, jnp.shape(v_next * rms))
+            v_next = v_next + rms * step_normals(key, normal, jnp.shape(v_next * rms))
         railed = (v_next < self.v_rail_low) | (v_next > self.v_rail_high)
         return IntegratorStep(v=self.clip(v_next), railed=railed)
 
-    def steps(self, v0, di, dt_s, *, keys=None, i_shot_a=None):
+    def steps(self, v0, di, dt_s, *, keys=None, normals=None, i_shot_a=None):
         """:meth:`step` repeated along the leading axis of ``di`` (A), from ``v0`` (V).
 
-        ``keys`` (one per step, or ``None``) and ``i_shot_a`` follow ``di``'s leading axis.
+        ``keys`` (one per step) or ``normals`` (each step's standard normals), or neither
+        for no noise, and ``i_shot_a`` follow ``di``'s leading axis.
 
         Returns:
             :class:`IntegratorStep` with the node after each step and each step's ``railed``.
         """
 
         def one(v, inputs):
-            d, k, i_shot = inputs
-            out = self.step(v, d, dt_s, key=k, i_shot_a=i_shot)
+            d, k, z, i_shot = inputs
+            out = self.step(v, d, dt_s, key=k, normal=z, i_shot_a=i_shot)
             return out.v, out
 
-        return jax.lax.scan(one, jnp.asarray(v0, dtype=float), (di, keys, i_shot_a))[1]
+        inputs = (di, keys, normals, i_shot_a)
+        return jax.lax.scan(one, jnp.asarray(v0, dtype=float), inputs)[1]
 
     # -- reset noise ----------------------------------------------------------------------
 
@@ -326,12 +330,12 @@ class CapacitorIntegrator(Block):
     def bias_currents(self):
         return jnp.ravel(self.i_bias_amp)
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """A relative error of C (every integrator's gain), area C / process.c_density.
 
         The amplifier's offset is not modelled: with current inputs it only shifts the
         node's level, which the angle map absorbs into V_0.
         """
         area = self.c_farad / process.c_density
-        factor = process.capacitor_factor(key, jnp.shape(self.c_farad), area)
+        factor = process.capacitor_factor(normals, jnp.shape(self.c_farad), area)
         return self.replace(c_farad=self.c_farad * factor)

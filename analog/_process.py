@@ -75,23 +75,22 @@ class Process(eqx.Module):
         """Standard deviation of one capacitor's relative value."""
         return self.a_cap / jnp.sqrt(2.0 * area_m2)
 
-    def threshold_shift(self, key, shape, area_m2):
-        """Random threshold shifts dV_T in V, one per device."""
-        return self.sigma_vt(area_m2) * jax.random.normal(key, shape)
+    def threshold_shift(self, normals, shape, area_m2):
+        """Random threshold shifts dV_T in V, one per device (from :class:`Normals`)."""
+        return self.sigma_vt(area_m2) * normals.take(shape)
 
-    def current_factor(self, key, shape, area_m2, kappa, temperature_k):
+    def current_factor(self, normals, shape, area_m2, kappa, temperature_k):
         """Multiplicative error of a weak-inversion current source, exp(kappa dV_T/U_T)(1 + db).
 
         The sign of the threshold term is immaterial (dV_T is symmetric about zero).
         """
-        k_vt, k_beta = jax.random.split(key)
-        dvt = self.threshold_shift(k_vt, shape, area_m2)
-        dbeta = self.sigma_beta(area_m2) * jax.random.normal(k_beta, shape)
+        dvt = self.threshold_shift(normals, shape, area_m2)
+        dbeta = self.sigma_beta(area_m2) * normals.take(shape)
         return jnp.exp(kappa * dvt / thermal_voltage(temperature_k)) * (1.0 + dbeta)
 
-    def capacitor_factor(self, key, shape, area_m2):
+    def capacitor_factor(self, normals, shape, area_m2):
         """Multiplicative error of a capacitor of the given area."""
-        return 1.0 + self.sigma_cap(area_m2) * jax.random.normal(key, shape)
+        return 1.0 + self.sigma_cap(area_m2) * normals.take(shape)
 
 
 def mismatch(key, block, process=None):

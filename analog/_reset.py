@@ -46,6 +46,7 @@ import jax.numpy as jnp
 
 from analog._block import Block, field_array
 from analog._checks import check_finite, check_nonnegative, check_positive, concrete
+from analog._normals import step_normals
 from analog._process import UM
 
 THESIS_COMPARATOR_DEVICE = 3.6 * UM  # assumed W = L of the comparator inputs (as the shaper)
@@ -233,21 +234,19 @@ class ModulusReset(Block):
         over_down = lo - jnp.minimum(v0, v_free)
         return none, up, down, (over_up, over_down, reach_up, reach_down, v0)
 
-    def _finish(self, integrator, v, t_noise, wraps, di, *, key, i_shot_a):
+    def _finish(self, integrator, v, t_noise, wraps, di, *, key, normal, i_shot_a):
         """Add the noise of the live interval and a reset's kT/C, then apply the rails."""
-        if key is not None:
-            k_shot, k_ktc = jax.random.split(key)
+        if key is not None or normal is not None:
             if i_shot_a is None:
                 i_shot_a = integrator.default_shot_current(di)
             rms = integrator.noise_rms(t_noise, i_shot_a)
-            shape = jnp.shape(v * rms)
-            v = v + rms * jax.random.normal(k_shot, shape)
             ktc = jnp.abs(wraps) * integrator.ktc_noise_rms()
-            v = v + ktc * jax.random.normal(k_ktc, jnp.shape(v * ktc))
+            z = step_normals(key, normal, (2, *jnp.shape(v * rms * ktc)))
+            v = v + rms * z[0] + ktc * z[1]
         railed = (v < integrator.v_rail_low) | (v > integrator.v_rail_high)
         return integrator.clip(v), railed
 
-    def step_exact(self, integrator, state, di, dt_s, *, key=None, i_shot_a=None):
+    def step_exact(self, integrator, state, di, dt_s, *, key=None, normal=None, i_shot_a=None):
         """Advance ``state`` by ``dt_s`` circuit seconds of constant ``di`` (A), with resets.
 
         The node first waits out any dead time carried in ``state.hold_s``, then follows
@@ -257,7 +256,8 @@ class ModulusReset(Block):
         out in ``hold_s``). A node that starts beyond a threshold resets at t* = 0.
 
         With ``key``: the shot/leak noise of the interval after the last reset (what came
-        before is wiped by it) and, at a reset, kT/C. ``i_shot_a`` as in
+        before is wiped by it) and, at a reset, kT/C. Or with ``normal``, the two standard
+        normals (shot, kT/C) drawn by the caller, shape (2,) + the node's. ``i_shot_a`` as in
         :meth:`CapacitorIntegrator.step`.
 
         Returns:
@@ -276,10 +276,14 @@ class ModulusReset(Block):
 
         v, hold, t_noise, overrun = (pick(i) for i in range(4))
         wraps = jnp.asarray(fire_up, dtype=float) - jnp.asarray(fire_down, dtype=float)
-        v, railed = self._finish(integrator, v, t_noise, wraps, di, key=key, i_shot_a=i_shot_a)
+        v, railed = self._finish(
+            integrator, v, t_noise, wraps, di, key=key, normal=normal, i_shot_a=i_shot_a
+        )
         return ModulusStep(ModulusState(v=v, hold_s=hold), wraps, overrun, railed)
 
-    def step_smooth(self, integrator, state, di, dt_s, *, width_v=0.01, key=None, i_shot_a=None):
+    def step_smooth(
+        self, integrator, state, di, dt_s, *, width_v=0.01, key=None, normal=None, i_shot_a=None
+    ):
         """The reset step with sigmoid-blended events: a surrogate with a gradient everywhere.
 
         With the overshoots o_up = max(V_start, V_free) - V_max and o_down = V_min -
@@ -313,7 +317,9 @@ class ModulusReset(Block):
         v, hold, t_noise = (blend(i) for i in range(3))
         overrun = ((p_up > 0.5) & up[3]) | ((p_down > 0.5) & down[3])
         wraps = p_up - p_down
-        v, railed = self._finish(integrator, v, t_noise, wraps, di, key=key, i_shot_a=i_shot_a)
+        v, railed = self._finish(
+            integrator, v, t_noise, wraps, di, key=key, normal=normal, i_shot_a=i_shot_a
+        )
         return ModulusStep(ModulusState(v=v, hold_s=hold), wraps, overrun, railed)
 
     # -- Block interface ------------------------------------------------------------------
@@ -324,18 +330,17 @@ class ModulusReset(Block):
         ib = jnp.ravel(self.i_bias_buffer)
         return jnp.concatenate([ic, ic, ib, ib])
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Comparator offsets from their input pairs: sqrt(2) sigma_VT(area) each.
 
         The residual offset and the dead time are left deterministic: the thesis gives no
         spread for them (they depend on parasitics and the spike shape, not on a matched
         pair).
         """
-        k_min, k_max = jax.random.split(key)
         shape = jnp.shape(self.v_min + self.v_max + self.comparator_area_m2)
         area = self.comparator_area_m2
-        d_min = jnp.sqrt(2.0) * process.threshold_shift(k_min, shape, area)
-        d_max = jnp.sqrt(2.0) * process.threshold_shift(k_max, shape, area)
+        d_min = jnp.sqrt(2.0) * process.threshold_shift(normals, shape, area)
+        d_max = jnp.sqrt(2.0) * process.threshold_shift(normals, shape, area)
         return self.replace(
             v_offset_min=self.v_offset_min + d_min, v_offset_max=self.v_offset_max + d_max
         )

@@ -244,19 +244,18 @@ class ThermalNoiseRNG(Block):
             ]
         )
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Comparator offsets from the input pairs' dV_T; DAC units from their current factor.
 
         The offset of a pair is the difference of two thresholds, sqrt(2) sigma_VT
         = A_VT / sqrt(W L). The resistor's and amplifier's spread (a few % on sigma_v) are
         not modelled: p depends on them only through V_os / sigma_v.
         """
-        k_offset, k_dac = jax.random.split(key)
         shape = (self.n_bits,)
         area = self.comparator_w_m * self.comparator_l_m
-        d_offset = jnp.sqrt(2.0) * process.threshold_shift(k_offset, shape, area)
+        d_offset = jnp.sqrt(2.0) * process.threshold_shift(normals, shape, area)
         factor = process.current_factor(
-            k_dac, shape, self.dac_w_m * self.dac_l_m, self.kappa, self.temperature_k
+            normals, shape, self.dac_w_m * self.dac_l_m, self.kappa, self.temperature_k
         )
         return self.replace(
             v_offset=self._offsets() + d_offset, dac_unit_a=self.dac_unit_a * factor
@@ -508,7 +507,7 @@ class AnalogShiftRegister(Block):
         """One buffer bias per stage, (N,) in A."""
         return self._per_stage(self.i_bias_buffer).ravel()
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Per-stage transfer gains from the copy pair's current factors; hold capacitors.
 
         A transfer's gain is the ratio of the memory and copy devices' weak-inversion
@@ -517,12 +516,11 @@ class AnalogShiftRegister(Block):
         quantity and is left as it is. (A current-copier transfer, where one device both
         samples and replays, would have no such gain term; this model is the mirror.)
         """
-        k_mem, k_copy, k_cap = jax.random.split(key, 3)
         shape = (self.n_stages,)
         area = self.w_m * self.l_m
-        ratio = process.current_factor(
-            k_copy, shape, area, self.kappa, self.temperature_k
-        ) / process.current_factor(k_mem, shape, area, self.kappa, self.temperature_k)
+        copy = process.current_factor(normals, shape, area, self.kappa, self.temperature_k)
+        memory = process.current_factor(normals, shape, area, self.kappa, self.temperature_k)
+        ratio = copy / memory
         c = self._per_stage(self.c_hold_farad)
-        c = c * process.capacitor_factor(k_cap, shape, c / process.c_density)
+        c = c * process.capacitor_factor(normals, shape, c / process.c_density)
         return self.replace(transfer_gain=self.transfer_gain * ratio, c_hold_farad=c)

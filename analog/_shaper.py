@@ -123,13 +123,12 @@ class TanhSumShaper(Block):
         tails = self.pairs.bias_currents()
         return jnp.append(tails, self.i_sink) if self.has_sink else tails
 
-    def mismatch(self, key, process):
+    def mismatch_from(self, normals, process):
         """Pair offsets and tail errors as for N independent pairs; the sink's own error."""
-        k_pairs, k_sink = jax.random.split(key)
-        pairs = self.pairs.mismatch(k_pairs, process)
+        pairs = self.pairs.mismatch_from(normals, process)
         area = self.pairs.w_m * self.pairs.l_m
         sink_factor = process.current_factor(
-            k_sink,
+            normals,
             (),
             jnp.mean(area),
             jnp.mean(self.pairs.kappa),

@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import analog
 import digital
 from analog._block import field_array
 from analog._checks import check_positive_finite, concrete
@@ -49,6 +50,7 @@ from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands, sub
 
 ADC_FOM_J = 31e-12 / 2**8  # J per conversion step (Scott, Boser, Pister, JSSC 2003)
 CONVERSIONS_PER_UPDATE = 18  # read x, y, theta, 6 P entries; write the same nine
+WRITE_NOISE = 9  # kT/C draws of a DAC write: x, y, theta and the six P nodes
 # The digital update on 32-bit words, counted from ``update``: d = p - b (2 add), r^2 (2 mul,
 # 1 add), r (1 sqrt), on-beacon and finite tests (2 compare), H = d / r (1 div, 2 mul),
 # b = P H' (6 mul, 3 add), S = H b + R (2 mul, 2 add), 1/S (1 div), K = b / S (3 mul),
@@ -181,13 +183,19 @@ class AnalogEKF(eqx.Module):
         return type(self)(**{**fields, **changes})
 
     def mismatch(self, key, process=None):
-        """A die: the odometer's and the covariance computer's blocks each drawn (Pelgrom)."""
-        k_odo, k_cov = jax.random.split(key)
-        return eqx.tree_at(
-            lambda f: (f.odometer, f.covariance),
-            self,
-            (self.odometer.mismatch(k_odo, process), self.covariance.mismatch(k_cov, process)),
-        )
+        """A die: the odometer's and the covariance computer's blocks (Pelgrom), drawn from
+        ``key`` in one random draw."""
+        process = analog.Process.thesis() if process is None else process
+
+        def deal(normals):
+            odometer = self.odometer.mismatch_from(normals, process)
+            return eqx.tree_at(
+                lambda f: (f.odometer, f.covariance),
+                self,
+                (odometer, self.covariance.mismatch_from(normals, process)),
+            )
+
+        return analog.draw_normals(key, deal)
 
     def trim(self, nominal=None):
         """A die after a per-chip calibration, each step a measurement a designer would do:
@@ -291,8 +299,9 @@ class AnalogEKF(eqx.Module):
         clipped = jnp.sum(clip_x) + jnp.sum(clip_p)
         return self.odometer.pose(st), self.covariance.entries(qp), clipped
 
-    def write(self, state, v6, pose, p6, *, key=None):
-        """The nodes after the DAC writes ``pose`` and ``p6`` (kT/C with ``key``)."""
+    def write(self, state, v6, pose, p6, *, key=None, normal=None):
+        """The nodes after the DAC writes ``pose`` and ``p6`` (kT/C from ``key``, or from
+        ``normal``: nine standard normals, x, y, theta and the six P nodes)."""
         o, cov = self.odometer, self.covariance
         theta_v = o.sine.angle_map.voltage(pose[2] - 2 * jnp.pi * state.wraps)
         nodes = jnp.stack(
@@ -302,11 +311,11 @@ class AnalogEKF(eqx.Module):
         nodes, _ = self._convert(nodes, lo, hi)
         plo, phi = cov.channel_ranges()
         v6_new, _ = self._convert(cov.voltages(p6 + self._write_margin()), plo, phi)
-        if key is not None:
-            k_x, k_p = jax.random.split(key)
+        z = analog.step_normals(key, normal, (WRITE_NOISE,))
+        if z is not None:
             rms = jnp.stack([o.x.ktc_noise_rms(), o.y.ktc_noise_rms(), o.theta.ktc_noise_rms()])
-            nodes = nodes + rms * jax.random.normal(k_x, (3,))
-            v6_new = v6_new + cov.nodes.ktc_noise_rms() * jax.random.normal(k_p, (6,))
+            nodes = nodes + rms * z[:3]
+            v6_new = v6_new + cov.nodes.ktc_noise_rms() * z[3:]
         st = state._replace(v_x=nodes[0], v_y=nodes[1], theta=state.theta._replace(v=nodes[2]))
         return st, v6_new
 
@@ -352,30 +361,35 @@ class AnalogEKF(eqx.Module):
 
     # -- simulation -----------------------------------------------------------------------
 
-    def _covariance_path(self, v6, step, h, key):
+    def noise_per_command(self):
+        """Standard normals one noisy command takes: the odometer's, six per substep of the
+        P nodes, and the DAC write's kT/C."""
+        return self.odometer.noise_per_command + 6 * self.odometer.n_substeps + WRITE_NOISE
+
+    def _covariance_path(self, v6, step, h, noise):
         """The P nodes over one command, driven by the odometer's currents at the half-step
-        points of its :class:`system._odometer.CommandStep` ``step``."""
+        points of its :class:`system._odometer.CommandStep` ``step``; ``noise`` None or
+        (n_substeps, 6) standard normals."""
         names = ("i_cos", "i_sin", "i_xdot", "i_ydot")
         signals = tuple(substep_windows(step.signals[n]) for n in names)
-        n = self.odometer.n_substeps
-        keys = None if key is None else jax.random.split(key, n)
 
         def sub(v6, inputs):
-            sig, k = inputs
-            out = self.covariance.step(v6, sig, h, key=k)
+            sig, z = inputs
+            out = self.covariance.step(v6, sig, h, normal=z)
             return out.v, (out.saturated, out.railed)
 
-        v6, (saturated, railed) = jax.lax.scan(sub, v6, (signals, keys))
+        v6, (saturated, railed) = jax.lax.scan(sub, v6, (signals, noise))
         return v6, jnp.sum(saturated), jnp.sum(railed)
 
-    def initial_nodes(self, x0, p0, *, key=None):
+    def initial_nodes(self, x0, p0, *, key=None, normal=None):
         """Odometer state and P node voltages after writing (x0, P0) through the DAC."""
         x0 = jnp.asarray(x0, dtype=float)
         wrapped = (x0[2] + jnp.pi) % (2 * jnp.pi) - jnp.pi
         state = self.odometer.initial_state(x0.at[2].set(wrapped))
         state = state._replace(wraps=jnp.round((x0[2] - wrapped) / (2 * jnp.pi)))
         v6 = self.covariance.voltages(pack(jnp.asarray(p0, dtype=float)))
-        return self.write(state, v6, x0, pack(jnp.asarray(p0, dtype=float)), key=key)
+        p6 = pack(jnp.asarray(p0, dtype=float))
+        return self.write(state, v6, x0, p6, key=key, normal=normal)
 
     def run(self, run, *, key=None):
         """Filter a :class:`system._scenario.ScenarioRun` -> :class:`EKFResult`.
@@ -401,33 +415,40 @@ def _filter(filt, x0, p0, u, z, measured, key):
     h = filt.operation_time() / o.n_substeps
     drives = o.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
     drives = {s: drives[s] for s in DRIVE_SIGNALS}
-    k0 = None if key is None else jax.random.fold_in(key, u.shape[0])
-    state0, v60 = filt.initial_nodes(x0, p0, key=k0)
+    # The run's noise in one draw (one compiled hash, not one per call site): the initial
+    # write's, then each command's row dealt to the odometer, the P nodes' substeps and the
+    # DAC write.
+    n_odo, n = o.noise_per_command, o.n_substeps
+    z0 = noise = None
+    if key is not None:
+        per = filt.noise_per_command()
+        drawn = jax.random.normal(key, (WRITE_NOISE + u.shape[0] * per,))
+        z0, noise = drawn[:WRITE_NOISE], drawn[WRITE_NOISE:].reshape(u.shape[0], per)
+    state0, v60 = filt.initial_nodes(x0, p0, normal=z0)
 
     def command(carry, inputs):
         state, v6 = carry
-        k, drive, z_k = inputs
-        ckey = None if key is None else jax.random.fold_in(key, k)
-        k_sub, k_write = (None, None) if ckey is None else jax.random.split(ckey)
-
-        k_odo, k_cov = (None, None) if k_sub is None else jax.random.split(k_sub)
-        step = o._command(state, drive, h, k_odo)
-        v6, cov_saturated, cov_railed = filt._covariance_path(v6, step, h, k_cov)
+        drive, z_k, noise_k = inputs
+        z_odo = z_cov = z_write = None
+        if noise_k is not None:
+            z_odo, z_write = noise_k[:n_odo], noise_k[-WRITE_NOISE:]
+            z_cov = noise_k[n_odo : n_odo + 6 * n].reshape(n, 6)
+        step = o._command(state, drive, h, z_odo)
+        v6, cov_saturated, cov_railed = filt._covariance_path(v6, step, h, z_cov)
         state = step.state
         flags = (step.saturated, step.railed, step.overrun, cov_saturated, cov_railed)
         prior_p6 = cov.entries(v6)
         x_read, p_read, clipped = filt.read(state, v6)
         x_new, p_new, nu, s, ok, near = filt.update(x_read, p_read, z_k)
-        w_state, w_v6 = filt.write(state, v6, x_new, p_new, key=k_write)
+        w_state, w_v6 = filt.write(state, v6, x_new, p_new, normal=z_write)
         state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), w_state, state)
         v6 = jnp.where(ok, w_v6, v6)
         counts = jnp.stack([jnp.sum(f) for f in flags] + [jnp.where(ok, clipped, 0)])
         out = (o.pose(state), cov.entries(v6), prior_p6, nu, s, ok, near, counts)
         return (state, v6), out
 
-    steps = jnp.arange(u.shape[0])
     _, (xs, p6s, priors, nu, s, ok, near, counts) = jax.lax.scan(
-        command, (state0, v60), (steps, drives, z)
+        command, (state0, v60), (drives, z, noise)
     )
     xs = jnp.concatenate([o.pose(state0)[None], xs])
     p6s = jnp.concatenate([cov.entries(v60)[None], p6s])

@@ -246,18 +246,20 @@ class CovarianceComputer(eqx.Module):
         saturated = jnp.any(sat_ap) | jnp.any(sat_q)
         return self.node_in(ap, q), saturated
 
-    def step(self, v6, signals, h, *, key=None):
+    def step(self, v6, signals, h, *, key=None, normal=None):
         """Advance the nodes ``h`` circuit seconds.
 
         ``signals``: (i_cos, i_sin, i_xdot, i_ydot), each (3,): the odometer's currents at
-        the start, middle and end of the step (A).
+        the start, middle and end of the step (A). Noise from ``key``, or from ``normal``
+        (six standard normals, one per node), or neither.
         """
         rate = jax.vmap(self.currents, in_axes=(0, 0, 0, 0, 0))
         traj = jnp.broadcast_to(v6, (3, 6))
         for sweep in range(3):
             i, sat = rate(traj, *signals)
             last = sweep == 2
-            end = self.nodes.step(v6, SIMPSON @ i, h, key=key if last else None)
+            noisy = {"key": key, "normal": normal} if last else {}
+            end = self.nodes.step(v6, SIMPSON @ i, h, **noisy)
             if not last:
                 mid = self.nodes.step(v6, FIRST_HALF @ i * 2.0, h / 2).v
                 traj = jnp.stack([v6, mid, end.v])
@@ -276,21 +278,24 @@ class CovarianceComputer(eqx.Module):
         return jnp.concatenate([*own, jnp.ravel(self.i_q33)])
 
     def mismatch(self, key, process=None):
-        """A die: each block's own mismatch; the Mww source as a weak-inversion source."""
+        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
         process = analog.Process.thesis() if process is None else process
+        return analog.draw_normals(key, lambda normals: self.mismatch_from(normals, process))
+
+    def mismatch_from(self, normals, process):
+        """A die: each block's own mismatch; the Mww source as a weak-inversion source."""
         names = list(self.blocks)
-        keys = jax.random.split(key, len(names) + 1)
         drawn = []
-        for k, n in zip(keys, names, strict=False):
+        for n in names:
             block = getattr(self, n)
-            if n in ("mult_ap", "mult_q"):  # n cells, each its own draw
-                ks = jax.random.split(k, block.i_x.shape[0])
-                drawn.append(jax.vmap(lambda kk, b: b.mismatch(kk, process))(ks, block))
+            if n in ("mult_ap", "mult_q"):  # n cells, each its own devices
+                cells = block.i_x.shape[0]
+                drawn.append(normals.map(cells, lambda z, b: b.mismatch_from(z, process), block))
             else:
-                drawn.append(analog.mismatch(k, block, process))
+                drawn.append(block.mismatch_from(normals, process))
         out = eqx.tree_at(lambda o: [getattr(o, n) for n in names], self, drawn)
         area = jnp.mean(self.transconductor.w_m * self.transconductor.l_m)
-        factor = process.current_factor(keys[-1], (), area, 0.7, analog.ROOM_TEMPERATURE)
+        factor = process.current_factor(normals, (), area, 0.7, analog.ROOM_TEMPERATURE)
         return eqx.tree_at(lambda o: o.i_q33, out, self.i_q33 * factor)
 
     def trim(self):

@@ -285,14 +285,17 @@ class AnalogOdometer(eqx.Module):
         return v_dd * jnp.sum(self.bias_currents()) * operation_time_s
 
     def mismatch(self, key, process=None):
-        """A die: every block drawn from its own subkey (Pelgrom), the wiring unchanged."""
+        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
         process = analog.Process.thesis() if process is None else process
+        return analog.draw_normals(key, lambda normals: self.mismatch_from(normals, process))
+
+    def mismatch_from(self, normals, process):
+        """A die: every block's mismatch (Pelgrom) in netlist order, the wiring unchanged."""
         names = list(self.blocks)
-        keys = dict(zip(names, jax.random.split(key, len(names)), strict=True))
         return eqx.tree_at(
             lambda o: [getattr(o, n) for n in names],
             self,
-            [analog.mismatch(keys[n], getattr(self, n), process) for n in names],
+            [getattr(self, n).mismatch_from(normals, process) for n in names],
         )
 
     # -- simulation -----------------------------------------------------------------------
@@ -328,20 +331,27 @@ class AnalogOdometer(eqx.Module):
         y = (state.v_y - self.v_y0) / self.volts_per_m
         return jnp.stack([x, y, theta])
 
-    def _command(self, state, drive, h, key):
+    @property
+    def noise_per_command(self):
+        """Standard normals one noisy command takes: theta's shot and kT/C, then one per
+        substep of x and of y."""
+        return 2 + (len(INTEGRATION_NODES) - 1) * self.n_substeps
+
+    def _command(self, state, drive, h, noise):
         """One command interval: :meth:`_commands` for a single command (no leading axis)."""
-        keys = None if key is None else key[None]
-        steps = self._commands(state, {s: d[None] for s, d in drive.items()}, h, keys)
+        noise = None if noise is None else noise[None]
+        steps = self._commands(state, {s: d[None] for s, d in drive.items()}, h, noise)
         return jax.tree.map(lambda a: a[0], steps)
 
-    def _commands(self, state, drives, h, keys):
+    def _commands(self, state, drives, h, noise):
         """K consecutive command intervals from ``state``, each ``n_substeps`` steps of h.
 
         Args:
             state: :class:`OdometerState` at the start of the first command.
             drives: the :data:`DRIVE_SIGNALS` currents of each command, (K,) each, A.
             h: substep, circuit s.
-            keys: (K,) one noise key per command, or ``None`` for the noiseless circuit.
+            noise: (K, :attr:`noise_per_command`) standard normals, or ``None`` for the
+                noiseless circuit.
 
         Returns:
             :class:`CommandStep` with a leading command axis: the state at the end of each
@@ -352,21 +362,25 @@ class AnalogOdometer(eqx.Module):
         _, th_int, th_in, th_reset = nodes["v_theta"]
         reset, integ = getattr(self, th_reset), getattr(self, th_int)
         n = self.n_substeps
-        if keys is None:
-            k_theta = k_xy = None
-        else:
-            k_theta, k_xy = jax.vmap(jax.random.split, out_axes=1)(keys)
+        xy_nodes = INTEGRATION_NODES[1:]
+        # Each command's standard normals dealt to the nodes: theta's shot and kT/C, then
+        # every substep of x and of y (the caller draws them in one call: one compiled
+        # hash, not one per call site).
+        z_theta, z_xy = None, [None] * len(xy_nodes)
+        if noise is not None:
+            z_theta = noise[:, :2]
+            z_xy = [noise[:, 2 + j * n : 2 + (j + 1) * n].reshape(-1) for j in range(len(xy_nodes))]
 
         # The theta node first, command by command (a few scalar operations each): nothing
         # on its path depends on x or y. Its state carries from command to command with the
         # interval's noise; the half-step points inside a command are noiseless (the node's
         # shot noise, tens of uV, is far below what moves the shapers).
         def theta_chain(theta, inputs):
-            i, k = inputs
-            end = reset.step_exact(integ, theta, i, n * h, key=k)
+            i, z = inputs
+            end = reset.step_exact(integ, theta, i, n * h, normal=z)
             return end.state, (theta, end.state, end.wraps)
 
-        _, (starts, ends, wraps) = jax.lax.scan(theta_chain, state.theta, (drives[th_in], k_theta))
+        _, (starts, ends, wraps) = jax.lax.scan(theta_chain, state.theta, (drives[th_in], z_theta))
         times = 0.5 * h * jnp.arange(1, 2 * n + 1, dtype=float)
         path = jax.vmap(lambda s, i: reset.step_exact(integ, s, i, times))(starts, drives[th_in])
         v_th = jnp.concatenate([starts.v[:, None], path.state.v], axis=1)
@@ -381,18 +395,12 @@ class AnalogOdometer(eqx.Module):
 
         # Last, x and y: each substep advanced exactly for the Simpson mean of its current.
         simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0
-        xy_nodes = INTEGRATION_NODES[1:]
         means = [
             (substep_windows(sig[current]) @ simpson).reshape(-1) for _, _, current, _ in xy_nodes
         ]
-        xy_keys = [None] * len(xy_nodes)
-        if k_xy is not None:
-            split = jax.vmap(lambda k: jax.random.split(k, (n, len(xy_nodes))))(k_xy)
-            split = split.reshape(-1, len(xy_nodes))
-            xy_keys = [split[:, j] for j in range(len(xy_nodes))]
         paths = [
-            getattr(self, block).steps(getattr(state, node), i, h, keys=k)
-            for (node, block, _, _), i, k in zip(xy_nodes, means, xy_keys, strict=True)
+            getattr(self, block).steps(getattr(state, node), i, h, normals=z)
+            for (node, block, _, _), i, z in zip(xy_nodes, means, z_xy, strict=True)
         ]
         railed = jnp.any(jnp.stack([p.railed for p in paths]), axis=0)
         xy_path = tuple(p.v.reshape(-1, n) for p in paths)
@@ -433,9 +441,9 @@ class AnalogOdometer(eqx.Module):
         drives = self.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
         drives = {s: drives[s] for s in DRIVE_SIGNALS}
         state0 = self.initial_state(pose0)
-        keys = None
-        if key is not None:
-            keys = jax.vmap(jax.random.fold_in, (None, 0))(key, jnp.arange(n_commands))
+        noise = None
+        if key is not None:  # the whole run's noise in one draw
+            noise = jax.random.normal(key, (n_commands, self.noise_per_command))
 
         # Commands run in blocks of at most BLOCK_COMMANDS, each block vectorised, so that
         # memory grows with the block, not the run. The last block is padded with copies of
@@ -461,7 +469,7 @@ class AnalogOdometer(eqx.Module):
 
         if n_blocks > 1:  # the gradient recomputes each block rather than store them all
             run_block = jax.checkpoint(run_block)
-        inputs = jax.tree.map(blocked, (drives, keys))
+        inputs = jax.tree.map(blocked, (drives, noise))
         _, per_block = jax.lax.scan(run_block, state0, inputs)
         states, counts, trace = jax.tree.map(
             lambda a: a.reshape(-1, *a.shape[2:])[:n_commands], per_block

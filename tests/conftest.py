@@ -26,3 +26,20 @@ def assert_close(actual, expected, *, rtol=1e-9, atol=0.0, what=""):
     np.testing.assert_allclose(
         np.asarray(actual), np.asarray(expected), rtol=rtol, atol=atol, err_msg=what
     )
+
+
+def count_primitive(fn, *args, name="random_bits"):
+    """How many ``name`` equations the jaxpr of ``fn(*args)`` holds, nested calls included."""
+
+    def walk(jaxpr):
+        n = 0
+        for eqn in jaxpr.eqns:
+            n += eqn.primitive.name == name
+            for param in eqn.params.values():
+                for sub in param if isinstance(param, tuple | list) else (param,):
+                    inner = getattr(sub, "jaxpr", sub)
+                    if hasattr(inner, "eqns"):
+                        n += walk(inner)
+        return n
+
+    return walk(jax.make_jaxpr(fn)(*args).jaxpr)

@@ -11,7 +11,7 @@ from system._analog_ekf import CONVERSIONS_PER_UPDATE, AnalogEKF, pack, unpack
 from system._ekf import HybridEKF
 from system._estimate import position_rmse
 from system._scenario import Scenario, arc_step, simulate
-from tests.conftest import assert_close
+from tests.conftest import assert_close, count_primitive
 
 SHORT = Scenario(n_commands=40)
 N_SUB = 4
@@ -185,7 +185,9 @@ def test_noise_and_mismatch_reproducible_from_keys(filt, runs, key):
     assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in leaves)
     assert float(die1.covariance.mult_ap.v_offset_in[0]) != float(
         die1.covariance.mult_ap.v_offset_in[1]
-    )  # each cell its own draw
+    )  # each cell its own numbers
+    assert count_primitive(lambda k: filt.mismatch(k), k1) == 1  # one draw for the die
+    assert count_primitive(lambda k: filt.run(run, key=k).x, k1) == 1  # ... and for the noise
 
 
 def test_vmap_over_runs_equals_single_runs(filt, runs):

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_close
+from conftest import assert_close, count_primitive
 
 import analog
 
@@ -63,6 +63,43 @@ def test_mismatch_under_jit_and_vmap_matches_eager(block, key):
     for b, j, e in zip(_leaves(batch), _leaves(jitted), _leaves(eager), strict=True):
         assert_close(b[2], e, rtol=1e-13)
         assert_close(j, e, rtol=1e-13)
+
+
+def test_mismatch_is_one_random_draw_dealt_out(block, key):
+    # One jax.random call per die (each call compiles its own hash): the die equals the
+    # block's mismatch_from on one vector of exactly the counted standard normals.
+    assert count_primitive(lambda k: analog.mismatch(k, block), key) == 1
+    process = analog.Process.thesis()
+    n = analog._normals.count_normals(lambda z: block.mismatch_from(z, process))
+    assert n >= 1
+    dealt = block.mismatch_from(analog.Normals(jax.random.normal(key, (n,))), process)
+    for d, e in zip(_leaves(dealt), _leaves(analog.mismatch(key, block)), strict=True):
+        assert np.array_equal(d, e)
+
+
+def test_normals_deal_in_order_and_refuse_to_overdraw():
+    normals = analog.Normals(jnp.arange(6.0))
+    assert_close(normals.take((2,)), [0.0, 1.0], rtol=0)
+    assert_close(normals.take((2, 2)), [[2.0, 3.0], [4.0, 5.0]], rtol=0)
+    with pytest.raises(ValueError, match="7 numbers taken from a draw of 6"):
+        normals.take(1)
+
+
+def test_normals_map_gives_each_cell_its_own_numbers():
+    # Two cells of a batched block: under vmap each takes the next block of numbers, as
+    # dealing to the cells one after the other does.
+    cell = analog.GilbertMultiplier.thesis()
+    cells = jax.tree.map(lambda a, b: jnp.stack([a, b]), cell, cell.replace(i_x=2 * cell.i_x))
+    process = analog.Process.thesis()
+    z = jax.random.normal(jax.random.key(3), (64,))
+    mapped = analog.Normals(z).map(2, lambda n, b: b.mismatch_from(n, process), cells)
+    one_by_one = analog.Normals(z)
+    for i in range(2):
+        cell = jax.tree.map(lambda a, i=i: a[i], cells)
+        expected = cell.mismatch_from(one_by_one, process)
+        got = jax.tree.map(lambda a, i=i: a[i], mapped)
+        for g, e in zip(_leaves(got), _leaves(expected), strict=True):
+            assert_close(g, e, rtol=1e-15)
 
 
 @pytest.mark.parametrize("name", sorted(set(BLOCKS) - {"ScaledSum"}))  # mirrors: no bias

@@ -154,6 +154,22 @@ def test_steps_are_repeated_steps_noise_and_rails_included(key):
     assert_close(integ.steps(4.0, di, 1e-6).v[-1], v, rtol=1e-15)
 
 
+def test_caller_drawn_normals_are_the_keyed_noise(key):
+    # ``normal`` is the draw ``key`` would make: a caller can draw many steps at once.
+    integ = CapacitorIntegrator.thesis(g_leak_s=1e-13)
+    z = jax.random.normal(key, ())
+    keyed = integ.step(2.0, 1e-7, 1e-6, key=key)
+    assert_close(integ.step(2.0, 1e-7, 1e-6, normal=z).v, keyed.v, rtol=1e-15)
+    di = jnp.full(5, 1e-7)
+    keys = jax.random.split(key, 5)
+    zs = jax.vmap(lambda k: jax.random.normal(k, ()))(keys)
+    assert_close(integ.steps(2.0, di, 1e-6, normals=zs).v, integ.steps(2.0, di, 1e-6, keys=keys).v)
+    with pytest.raises(ValueError, match="not both"):
+        integ.step(2.0, 1e-7, 1e-6, key=key, normal=z)
+    with pytest.raises(ValueError, match=r"normal must have shape \(\)"):
+        integ.step(2.0, 1e-7, 1e-6, normal=jnp.zeros(2))
+
+
 def test_smooth_rails_are_close_and_differentiable():
     integ = CapacitorIntegrator.thesis(smooth_rails=True, rail_width_v=0.01)
     hard = CapacitorIntegrator.thesis()

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import assert_close
+from conftest import assert_close, count_primitive
 
 import analog
 import system
@@ -144,6 +144,20 @@ def test_vmap_over_dies_matches_one_by_one(odometer, key):
     one = odometer.mismatch(keys[1]).simulate(u, DT).pose
     assert_close(batch[1], one, rtol=1e-10, atol=1e-14)
     assert not np.allclose(np.asarray(batch[0]), np.asarray(batch[2]))
+
+
+def test_noise_of_a_run_is_one_random_draw(odometer, key):
+    u = _commands_without_wraps()
+    assert count_primitive(lambda k: odometer.simulate(u, DT, key=k).pose, key) == 1
+
+
+def test_die_is_one_random_draw_over_every_block(odometer, key):
+    assert count_primitive(lambda k: odometer.mismatch(k), key) == 1
+    die = odometer.mismatch(key)
+    for name in odometer.blocks:  # every block moved, none left nominal
+        moved = jax.tree.leaves(eqx.filter(getattr(die, name), eqx.is_array))
+        nominal = jax.tree.leaves(eqx.filter(getattr(odometer, name), eqx.is_array))
+        assert any(not np.array_equal(a, b) for a, b in zip(moved, nominal, strict=True)), name
 
 
 def test_gradient_matches_finite_differences(odometer):

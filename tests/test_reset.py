@@ -288,6 +288,18 @@ def test_noise_after_a_reset_is_shot_plus_ktc(key):
     assert_close(jnp.mean(v), 2.092, atol=5.0 * math.sqrt(var / n))
 
 
+def test_caller_drawn_normals_are_the_keyed_noise(key):
+    # (shot, kT/C) as the key draws them, for a step that resets and one that does not.
+    integ, reset = CapacitorIntegrator.thesis(), ModulusReset.thesis()
+    z = jax.random.normal(key, (2,))
+    for v0 in (2.95, 2.5):
+        keyed = reset.step_exact(integ, reset.init(v0), 100e-9, 1e-6, key=key)
+        given = reset.step_exact(integ, reset.init(v0), 100e-9, 1e-6, normal=z)
+        assert_close(given.state.v, keyed.state.v, rtol=1e-15)
+    with pytest.raises(ValueError, match=r"normal must have shape \(2,\)"):
+        reset.step_exact(integ, reset.init(2.5), 100e-9, 1e-6, normal=z[0])
+
+
 def test_bias_currents():
     reset = ModulusReset.thesis()
     assert_close(reset.bias_currents(), jnp.full(4, 100e-9))
