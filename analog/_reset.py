@@ -281,6 +281,40 @@ class ModulusReset(Block):
         )
         return ModulusStep(ModulusState(v=v, hold_s=hold), wraps, overrun, railed)
 
+    def path(self, integrator, state, di, times_s):
+        """Noiseless node voltages at ``times_s`` (circuit s from ``state``, ascending) in
+        one interval of constant ``di`` (A): :meth:`step_exact` from ``state`` to each time,
+        computed more cheaply.
+
+        The interval's reset event (threshold, crossing time t*, release level) is found
+        once, from the free response at the last time; each time is then one free response,
+        from the start before t* and from the release level after it (the dead time first
+        waited out). That is :meth:`step_exact` at every time, because the free response is
+        monotone in time: which threshold it reaches, and when, does not depend on how far
+        the interval is followed. Valid while the interval needs at most one reset (the
+        ``overrun`` of :meth:`step_exact` over the whole interval; this method does not
+        report it). Returns V, shaped like ``times_s``, with the rails applied.
+        """
+        times_s = jnp.asarray(times_s, dtype=float)
+        lo, hi = self.threshold_low, self.threshold_high
+        v0 = state.v
+        t_live = times_s - jnp.minimum(state.hold_s, times_s)
+        t_end = t_live[-1]
+        v_end = integrator.free_response(v0, di, t_end)
+        fire_up = (hi < integrator.v_rail_high) & ((v0 >= hi) | ((v0 > lo) & (v_end >= hi)))
+        fire_down = (lo > integrator.v_rail_low) & ~fire_up & ((v0 <= lo) | (v_end <= lo))
+        threshold = jnp.where(fire_up, hi, lo)
+        beyond = jnp.where(fire_up, v0 >= hi, v0 <= lo)
+        to_threshold = jnp.clip(integrator.time_to_reach(v0, di, threshold), 0.0, t_end)
+        t_cross = jnp.where(beyond, 0.0, to_threshold)
+        release_up, release_down = self.release_levels
+        release = jnp.where(fire_up, release_up, release_down)
+        fired = (fire_up | fire_down) & (t_live >= t_cross)
+        t_after = jnp.maximum(t_live - t_cross - self.spike_width_s, 0.0)
+        start = jnp.where(fired, release, v0)
+        v = integrator.free_response(start, di, jnp.where(fired, t_after, t_live))
+        return integrator.clip(v)
+
     def step_smooth(
         self, integrator, state, di, dt_s, *, width_v=0.01, key=None, normal=None, i_shot_a=None
     ):

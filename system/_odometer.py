@@ -378,12 +378,14 @@ class AnalogOdometer(eqx.Module):
         def theta_chain(theta, inputs):
             i, z = inputs
             end = reset.step_exact(integ, theta, i, n * h, normal=z)
-            return end.state, (theta, end.state, end.wraps)
+            return end.state, (theta, end.state, end.wraps, end.overrun)
 
-        _, (starts, ends, wraps) = jax.lax.scan(theta_chain, state.theta, (drives[th_in], z_theta))
+        _, (starts, ends, wraps, overrun) = jax.lax.scan(
+            theta_chain, state.theta, (drives[th_in], z_theta)
+        )
         times = 0.5 * h * jnp.arange(1, 2 * n + 1, dtype=float)
-        path = jax.vmap(lambda s, i: reset.step_exact(integ, s, i, times))(starts, drives[th_in])
-        v_th = jnp.concatenate([starts.v[:, None], path.state.v], axis=1)
+        path = jax.vmap(lambda s, i: reset.path(integ, s, i, times))(starts, drives[th_in])
+        v_th = jnp.concatenate([starts.v[:, None], path], axis=1)
 
         # Then the netlist once for every half-step point of every command, vectorised.
         sig = self.evaluate({**{s: d[:, None] for s, d in drives.items()}, "v_theta": v_th})
@@ -416,7 +418,7 @@ class AnalogOdometer(eqx.Module):
             xy_path=xy_path,
             saturated=saturated,
             railed=jnp.sum(railed.reshape(-1, n), axis=-1),
-            overrun=jnp.any(path.overrun, axis=-1),
+            overrun=overrun,
         )
 
     def simulate(self, u, dt, *, key=None, pose0=(0.0, 0.0, 0.0), record=False):

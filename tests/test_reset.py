@@ -288,6 +288,32 @@ def test_noise_after_a_reset_is_shot_plus_ktc(key):
     assert_close(jnp.mean(v), 2.092, atol=5.0 * math.sqrt(var / n))
 
 
+@pytest.mark.parametrize("hold", [0.0, 0.3e-6, 30e-6])
+@pytest.mark.parametrize("v0", [1.2, 2.0, 2.9, 2.99, 3.05, 0.98])
+def test_path_is_step_exact_at_every_time(v0, hold):
+    # The reset event found once per interval gives what step_exact gives at each time:
+    # before and after a crossing, with dead time carried in, from beyond a threshold.
+    integ = CapacitorIntegrator.thesis(g_leak_s=1e-13, i_leak_a=1e-12)
+    reset = ModulusReset.thesis()
+    times = jnp.linspace(0.05e-6, 20e-6, 40)
+    state = ModulusState(v=jnp.asarray(v0), hold_s=jnp.asarray(hold))
+    fired = 0
+    for di in (-2e-7, -3e-8, 0.0, 1e-9, 3e-8, 1e-7):
+        if bool(reset.step_exact(integ, state, di, times[-1]).overrun):
+            continue  # two resets in the interval: outside the method's promise
+        exact = jax.vmap(lambda t, di=di: reset.step_exact(integ, state, di, t))(times)
+        fired += int(np.any(np.asarray(exact.wraps) != 0))
+        assert_close(reset.path(integ, state, di, times), exact.state.v, rtol=0, atol=1e-14)
+        grad_path = jax.grad(lambda d: jnp.sum(reset.path(integ, state, d, times)))(di)
+        grad_exact = jax.grad(
+            lambda d: jnp.sum(
+                jax.vmap(lambda t: reset.step_exact(integ, state, d, t))(times).state.v
+            )
+        )(di)
+        assert_close(grad_path, grad_exact, rtol=1e-9, atol=1e-6)
+    assert fired or v0 == 2.0 or hold > 1e-5  # every other start resets in some interval
+
+
 def test_caller_drawn_normals_are_the_keyed_noise(key):
     # (shot, kT/C) as the key draws them, for a step that resets and one that does not.
     integ, reset = CapacitorIntegrator.thesis(), ModulusReset.thesis()
