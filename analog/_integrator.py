@@ -302,17 +302,42 @@ class CapacitorIntegrator(Block):
         ``keys`` (one per step) or ``normals`` (each step's standard normals), or neither
         for no noise, and ``i_shot_a`` follow ``di``'s leading axis.
 
+        Between clips a step is affine in the node, v' = A v + b_k: A = 1 - a t phi(a t) is
+        the leak's decay over the step and b_k carries its input, the leak and its noise.
+        A and every b_k are computed for all steps at once, outside the loop, so the loop
+        carries only the node (and its reverse-mode derivative is as lean a loop): on CPU
+        each operation inside a loop costs a dispatch per step.
+
         Returns:
             :class:`IntegratorStep` with the node after each step and each step's ``railed``.
         """
+        check_positive("dt_s", dt_s, "circuit s")
+        check_finite("dt_s", dt_s, "circuit s")
+        if keys is not None and normals is not None:
+            raise ValueError("give noise keys or standard normals, not both")
+        v0, di = jnp.asarray(v0, dtype=float), jnp.asarray(di, dtype=float)
+        a = self.g_leak_s / self.c_farad
+        t_phi = dt_s * _phi(a * dt_s)
+        decay = 1.0 - a * t_phi
+        drive = (di + self.i_leak_a + self.g_leak_s * self.v_leak_ref) / self.c_farad * t_phi
+        if keys is not None or normals is not None:
+            i_shot = self.default_shot_current(di) if i_shot_a is None else i_shot_a
+            rms = self.noise_rms(dt_s, i_shot)
+            per_step = jnp.broadcast_shapes(v0.shape, drive.shape[1:], jnp.shape(rms)[1:])
+            shape = (di.shape[0], *per_step)
+            if keys is not None:
+                z = jax.vmap(lambda k: jax.random.normal(k, per_step))(keys)
+            else:
+                z = step_normals(None, normals, shape)
+            drive = drive + rms * z
+        lo, hi = self.v_rail_low, self.v_rail_high
 
-        def one(v, inputs):
-            d, k, z, i_shot = inputs
-            out = self.step(v, d, dt_s, key=k, normal=z, i_shot_a=i_shot)
-            return out.v, out
+        def one(v, b):
+            v_free = decay * v + b
+            v_next = self.clip(v_free)
+            return v_next, IntegratorStep(v=v_next, railed=(v_free < lo) | (v_free > hi))
 
-        inputs = (di, keys, normals, i_shot_a)
-        return jax.lax.scan(one, jnp.asarray(v0, dtype=float), inputs)[1]
+        return jax.lax.scan(one, v0, drive)[1]
 
     # -- reset noise ----------------------------------------------------------------------
 

@@ -165,8 +165,13 @@ def _run_analog(filt, runs, keys, n_dies):
     if n_runs % n_dies:
         return _run_all(filt, runs, keys)
     arrays, static = eqx.partition(filt, eqx.is_array)
+    # Each parameter in the shape a drawn die gives it (a scalar offset becomes one per
+    # device), so that the executable is the dies' own.
+    die = jax.eval_shape(lambda k: filt.mismatch(k).trim(filt), jax.random.key(0))
+    shapes = eqx.filter(die, lambda x: isinstance(x, jax.ShapeDtypeStruct))
     repeated = eqx.combine(
-        jax.tree.map(lambda a: jnp.broadcast_to(a, (n_dies, *a.shape)), arrays), static
+        jax.tree.map(lambda a, s: jnp.broadcast_to(a, (n_dies, *s.shape)), arrays, shapes),
+        static,
     )
     by_die = jax.tree.map(lambda a: _by_die(a, n_dies), (runs, keys))
     return _flat(_run_dies(repeated, *by_die))
