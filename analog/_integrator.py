@@ -74,6 +74,43 @@ def _psi(u):
     return jnp.where(small, series, -jnp.log1p(-u_safe) / u_safe)
 
 
+@jax.custom_jvp
+def _clamped_affine_path(decay, drive, v0, lo, hi):
+    """v_k = clip(decay v_(k-1) + drive_k, lo, hi) for every k (V): the hard-rail node.
+
+    Its derivative is the same recurrence linearised, a loop over precomputed gains and
+    forcings (``decay`` between the rails, 0 on one), so reverse mode runs one lean loop
+    backwards instead of storing each step's intermediates from inside the forward loop.
+    """
+
+    def one(v, b):
+        v = jnp.clip(decay * v + b, lo, hi)
+        return v, v
+
+    return jax.lax.scan(one, v0, drive)[1]
+
+
+@_clamped_affine_path.defjvp
+def _clamped_affine_path_jvp(primals, tangents):
+    decay, drive, v0, lo, hi = primals
+    d_decay, d_drive, d_v0, d_lo, d_hi = tangents
+    v = _clamped_affine_path(decay, drive, v0, lo, hi)
+    v_prev = jnp.concatenate([v0[None], v[:-1]])
+    v_free = decay * v_prev + drive
+    high, low = v_free > hi, v_free < lo
+    free = ~(high | low)
+    # Between the rails the step's own linearisation; on a rail the node follows the rail.
+    gain = jnp.where(free, decay, 0.0)
+    forcing = jnp.where(free, d_decay * v_prev + d_drive, jnp.where(high, d_hi, d_lo))
+
+    def one(dv, inputs):
+        g, f = inputs
+        dv = g * dv + f
+        return dv, dv
+
+    return v, jax.lax.scan(one, d_v0, (gain, forcing))[1]
+
+
 def _safe_sqrt(x):
     """sqrt(x) for x >= 0 with a zero (not NaN) gradient at x = 0."""
     positive = x > 0
@@ -331,13 +368,21 @@ class CapacitorIntegrator(Block):
                 z = step_normals(None, normals, shape)
             drive = drive + rms * z
         lo, hi = self.v_rail_low, self.v_rail_high
+        drive = jnp.broadcast_to(
+            drive, (di.shape[0], *jnp.broadcast_shapes(v0.shape, drive.shape[1:]))
+        )
+        v0 = jnp.broadcast_to(v0, drive.shape[1:])
+        if self.smooth_rails:
 
-        def one(v, b):
-            v_free = decay * v + b
-            v_next = self.clip(v_free)
-            return v_next, IntegratorStep(v=v_next, railed=(v_free < lo) | (v_free > hi))
+            def one(v, b):
+                v = self.clip(decay * v + b)
+                return v, v
 
-        return jax.lax.scan(one, v0, drive)[1]
+            v = jax.lax.scan(one, v0, drive)[1]
+        else:
+            v = _clamped_affine_path(decay, drive, v0, lo, hi)
+        v_free = decay * jnp.concatenate([v0[None], v[:-1]]) + drive
+        return IntegratorStep(v=v, railed=(v_free < lo) | (v_free > hi))
 
     # -- reset noise ----------------------------------------------------------------------
 

@@ -154,6 +154,36 @@ def test_steps_are_repeated_steps_noise_and_rails_included(key):
     assert_close(integ.steps(4.0, di, 1e-6).v[-1], v, rtol=1e-15)
 
 
+def test_steps_derivatives_are_those_of_repeated_steps(key):
+    # The hard-rail path's own derivative rule against autodiff of the plain step loop,
+    # in reverse and forward mode, through leak, noise and both rails.
+    di = jnp.concatenate([jnp.full(30, 2e-7), jnp.full(30, -4e-7), jnp.linspace(-1e-7, 3e-7, 30)])
+    z = jax.random.normal(key, di.shape)
+    weights = jnp.linspace(1.0, 2.0, di.shape[0])
+    integ = CapacitorIntegrator.thesis(g_leak_s=2e-8, i_leak_a=1e-12)
+    params, static = eqx.partition(integ, eqx.is_array)
+
+    def by_steps(p, di, v0):
+        return weights @ eqx.combine(p, static).steps(v0, di, 1e-6, normals=z).v
+
+    def by_step(p, di, v0):
+        node, v = eqx.combine(p, static), v0
+        out = []
+        for d, zz in zip(di, z, strict=True):
+            v = node.step(v, d, 1e-6, normal=zz).v
+            out.append(v)
+        return weights @ jnp.stack(out)
+
+    assert np.any(np.asarray(integ.steps(4.0, di, 1e-6, normals=z).railed))
+    got, want = (jax.grad(f, argnums=(0, 1, 2))(params, di, 4.0) for f in (by_steps, by_step))
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        assert_close(g, w, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(w))))
+    tangent = jnp.linspace(-1e-8, 1e-8, di.shape[0])
+    jvp_got = jax.jvp(lambda d: by_steps(params, d, 4.0), (di,), (tangent,))[1]
+    jvp_want = jax.jvp(lambda d: by_step(params, d, 4.0), (di,), (tangent,))[1]
+    assert_close(jvp_got, jvp_want, rtol=1e-9)
+
+
 def test_caller_drawn_normals_are_the_keyed_noise(key):
     # ``normal`` is the draw ``key`` would make: a caller can draw many steps at once.
     integ = CapacitorIntegrator.thesis(g_leak_s=1e-13)
