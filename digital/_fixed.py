@@ -12,6 +12,7 @@ flag is inherited by everything computed from them.
 
 import functools
 import math
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -131,26 +132,40 @@ def _same_format(a, b, op):
         )
 
 
-# Jitted (the format and modes are static): as one compiled program per format and shape,
-# a constant quantised at set-up costs one dispatch instead of a score of eager ops.
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
+class _Word(NamedTuple):
+    """A format's word length and integer bounds as data (int64), for :func:`fit_word`."""
+
+    word: jax.Array
+    raw_min: jax.Array
+    raw_max: jax.Array
+
+
 def _quantize_raw(x, fmt, rounding, overflow):
     """Float64 ``x`` -> (raw, overflowed) in ``fmt``; NaN -> 0, +-inf -> saturated."""
+    word = _Word(*(jnp.asarray(v, jnp.int64) for v in (fmt.word, fmt.raw_min, fmt.raw_max)))
+    return _quantize_core(x, jnp.asarray(fmt.frac, jnp.int64), word, rounding, overflow)
+
+
+# Jitted, with the format as data and the modes static: one compiled program per shape
+# and modes serves every format (constants quantised at set-up come in dozens of formats),
+# and a constant costs one dispatch instead of a score of eager ops.
+@functools.partial(jax.jit, static_argnums=(3, 4))
+def _quantize_core(x, frac, fmt, rounding, overflow):
     x = jnp.asarray(x, dtype=jnp.float64)
     finite = jnp.isfinite(x)
     xs = jnp.where(finite, x, 0.0)
     # |x 2**frac| >= 2**59 lies far outside any word: keep only its exact low bits.
-    big = jnp.abs(xs) >= math.ldexp(1.0, 59 - fmt.frac)
+    big = jnp.abs(xs) >= jnp.ldexp(1.0, 59 - frac)
     # Otherwise x 2**(frac + 2) (exact: a power of two) to an integer with a sticky bit:
     # m = 2 floor(x 2**(frac+2)) + inexact, |m| < 2**62, then one biased shift by 3.
-    y = jnp.where(big, 0.0, xs) * math.ldexp(1.0, fmt.frac + 2)
+    y = jnp.where(big, 0.0, xs) * jnp.ldexp(1.0, frac + 2)
     y_floor = jnp.floor(y)
     m = 2 * y_floor.astype(jnp.int64) + (y != y_floor).astype(jnp.int64)
     q = shift_round(m, 3, rounding)
     # Low bits of a huge (integer-valued) x 2**frac = m 2**(e + frac - 53), m < 2**53.
     m, e = jnp.frexp(xs)
     mant = (m * 2.0**53).astype(jnp.int64)
-    sh = e.astype(jnp.int64) + (fmt.frac - 53)
+    sh = e.astype(jnp.int64) + (frac - 53)
     low = jnp.where(sh >= 64, 0, mant << jnp.clip(sh, 0, 63))
     q = jnp.where(big, low, q)
     raw, flag = fit_word(q, fmt, overflow, big=big, big_positive=xs > 0)
