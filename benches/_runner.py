@@ -24,10 +24,10 @@ from benches._report import write_outputs
 BENCHES = {
     "throughput": "benches.throughput",  # TIMED
     "ekf": "benches.ekf",
-    "analog": "benches.analog",
     "odometry": "benches.odometry",  # NEEDS throughput (its cost figures)
-    "digital": "benches.digital",
+    "analog": "benches.analog",
     "spice": "benches.spice",
+    "digital": "benches.digital",
     "energy_snr": "benches.energy_snr",  # the main table; NEEDS odometry and ekf
 }
 
