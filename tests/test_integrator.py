@@ -166,16 +166,20 @@ def test_steps_derivatives_are_those_of_repeated_steps(key):
     def by_steps(p, di, v0):
         return weights @ eqx.combine(p, static).steps(v0, di, 1e-6, normals=z).v
 
-    def by_step(p, di, v0):
-        node, v = eqx.combine(p, static), v0
-        out = []
-        for d, zz in zip(di, z, strict=True):
+    def by_step(p, di, v0):  # a loop of the single step, differentiated by autodiff
+        node = eqx.combine(p, static)
+
+        def one(v, inputs):
+            d, zz = inputs
             v = node.step(v, d, 1e-6, normal=zz).v
-            out.append(v)
-        return weights @ jnp.stack(out)
+            return v, v
+
+        return weights @ jax.lax.scan(one, jnp.asarray(v0, dtype=float), (di, z))[1]
 
     assert np.any(np.asarray(integ.steps(4.0, di, 1e-6, normals=z).railed))
-    got, want = (jax.grad(f, argnums=(0, 1, 2))(params, di, 4.0) for f in (by_steps, by_step))
+    got, want = (
+        jax.jit(jax.grad(f, argnums=(0, 1, 2)))(params, di, 4.0) for f in (by_steps, by_step)
+    )
     for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
         assert_close(g, w, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(w))))
     tangent = jnp.linspace(-1e-8, 1e-8, di.shape[0])

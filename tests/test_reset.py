@@ -288,30 +288,42 @@ def test_noise_after_a_reset_is_shot_plus_ktc(key):
     assert_close(jnp.mean(v), 2.092, atol=5.0 * math.sqrt(var / n))
 
 
-@pytest.mark.parametrize("hold", [0.0, 0.3e-6, 30e-6])
-@pytest.mark.parametrize("v0", [1.2, 2.0, 2.9, 2.99, 3.05, 0.98])
-def test_path_is_step_exact_at_every_time(v0, hold):
+def test_path_is_step_exact_at_every_time():
     # The reset event found once per interval gives what step_exact gives at each time:
-    # before and after a crossing, with dead time carried in, from beyond a threshold.
+    # before and after a crossing, with dead time carried in, from beyond a threshold;
+    # 108 starts x drives at once, values and d/d(di).
     integ = CapacitorIntegrator.thesis(g_leak_s=1e-13, i_leak_a=1e-12)
     reset = ModulusReset.thesis()
     times = jnp.linspace(0.05e-6, 20e-6, 40)
-    state = ModulusState(v=jnp.asarray(v0), hold_s=jnp.asarray(hold))
-    fired = 0
-    for di in (-2e-7, -3e-8, 0.0, 1e-9, 3e-8, 1e-7):
-        if bool(reset.step_exact(integ, state, di, times[-1]).overrun):
-            continue  # two resets in the interval: outside the method's promise
-        exact = jax.vmap(lambda t, di=di: reset.step_exact(integ, state, di, t))(times)
-        fired += int(np.any(np.asarray(exact.wraps) != 0))
-        assert_close(reset.path(integ, state, di, times), exact.state.v, rtol=0, atol=1e-14)
-        grad_path = jax.grad(lambda d: jnp.sum(reset.path(integ, state, d, times)))(di)
-        grad_exact = jax.grad(
-            lambda d: jnp.sum(
-                jax.vmap(lambda t: reset.step_exact(integ, state, d, t))(times).state.v
-            )
-        )(di)
-        assert_close(grad_path, grad_exact, rtol=1e-9, atol=1e-6)
-    assert fired or v0 == 2.0 or hold > 1e-5  # every other start resets in some interval
+    grid = np.array(
+        np.meshgrid(
+            [1.2, 2.0, 2.9, 2.99, 3.05, 0.98],  # V
+            [0.0, 0.3e-6, 30e-6],  # s of dead time carried in
+            [-2e-7, -3e-8, 0.0, 1e-9, 3e-8, 1e-7],  # A
+            indexing="ij",
+        )
+    ).reshape(3, -1)
+    v0, hold, di = (jnp.asarray(a) for a in grid)
+
+    def exact(v, h, d):
+        state = ModulusState(v=v, hold_s=h)
+        return jax.vmap(lambda t: reset.step_exact(integ, state, d, t))(times)
+
+    def path(v, h, d):
+        return reset.path(integ, ModulusState(v=v, hold_s=h), d, times)
+
+    def d_sum(f):
+        return jax.jit(jax.vmap(jax.grad(lambda v, h, d: jnp.sum(f(v, h, d)), argnums=2)))
+
+    ref = jax.jit(jax.vmap(exact))(v0, hold, di)
+    one_reset = ~np.asarray(ref.overrun[:, -1])  # two resets: outside the method's promise
+    fired = np.asarray(jnp.any(ref.wraps != 0, axis=1)) & one_reset
+    assert fired.sum() >= 20 and one_reset.sum() >= 80
+    got = jax.jit(jax.vmap(path))(v0, hold, di)
+    assert_close(got[one_reset], ref.state.v[one_reset], rtol=0, atol=1e-14)
+    grad_path = d_sum(path)(v0, hold, di)
+    grad_exact = d_sum(lambda v, h, d: exact(v, h, d).state.v)(v0, hold, di)
+    assert_close(grad_path[one_reset], grad_exact[one_reset], rtol=1e-9, atol=1e-6)
 
 
 def test_caller_drawn_normals_are_the_keyed_noise(key):
