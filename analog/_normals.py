@@ -1,4 +1,4 @@
-"""Standard normal numbers for mismatch draws, dealt out from one ``jax.random`` call."""
+"""Standard normal numbers dealt out from one ``jax.random`` call: mismatch and noise."""
 
 import math
 
