@@ -357,21 +357,19 @@ class CapacitorIntegrator(Block):
         t_phi = dt_s * _phi(a * dt_s)
         decay = 1.0 - a * t_phi
         drive = (di + self.i_leak_a + self.g_leak_s * self.v_leak_ref) / self.c_farad * t_phi
+        per_step = jnp.broadcast_shapes(v0.shape, drive.shape[1:])  # the node's shape
         if keys is not None or normals is not None:
             i_shot = self.default_shot_current(di) if i_shot_a is None else i_shot_a
             rms = self.noise_rms(dt_s, i_shot)
-            per_step = jnp.broadcast_shapes(v0.shape, drive.shape[1:], jnp.shape(rms)[1:])
-            shape = (di.shape[0], *per_step)
+            per_step = jnp.broadcast_shapes(per_step, jnp.shape(rms)[1:])
             if keys is not None:
                 z = jax.vmap(lambda k: jax.random.normal(k, per_step))(keys)
             else:
-                z = step_normals(None, normals, shape)
+                z = step_normals(None, normals, (di.shape[0], *per_step))
             drive = drive + rms * z
         lo, hi = self.v_rail_low, self.v_rail_high
-        drive = jnp.broadcast_to(
-            drive, (di.shape[0], *jnp.broadcast_shapes(v0.shape, drive.shape[1:]))
-        )
-        v0 = jnp.broadcast_to(v0, drive.shape[1:])
+        drive = jnp.broadcast_to(drive, (di.shape[0], *per_step))
+        v0 = jnp.broadcast_to(v0, per_step)
         if self.smooth_rails:
 
             def one(v, b):

@@ -13,6 +13,7 @@ import jax.numpy as jnp
 from analog._block import field_array
 from analog._checks import check_positive, check_range
 from analog._constants import thermal_voltage
+from analog._normals import draw_normals
 
 UM = 1e-6  # m
 
@@ -94,11 +95,12 @@ class Process(eqx.Module):
 
 
 def mismatch(key, block, process=None):
-    """A mismatched copy of any block, drawn from ``key``.
+    """A mismatched copy of any block, drawn from ``key`` in one random draw.
 
     Args:
         key: a ``jax.random`` key (never defaulted: the draw is reproducible from it).
-        block: any :class:`analog.Block`.
+        block: any :class:`analog.Block`, or a composite of blocks with the same
+            ``mismatch_from(normals, process)`` (the odometer, the analog EKF).
         process: the matching coefficients; :meth:`Process.thesis` when omitted.
 
     ``jax.vmap(lambda k: mismatch(k, block))(keys)`` gives a batch of instances for a
@@ -110,4 +112,5 @@ def mismatch(key, block, process=None):
     >>> bool(pair.v_offset != 0.0)
     True
     """
-    return block.mismatch(key, Process.thesis() if process is None else process)
+    process = Process.thesis() if process is None else process
+    return draw_normals(key, lambda normals: block.mismatch_from(normals, process))

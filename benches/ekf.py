@@ -97,9 +97,21 @@ def analog_odometer(scenario, config):
     return compensate_residual(scaled_area(o, config.design_area))
 
 
+def in_die_shapes(filt):
+    """``filt`` with each parameter in the shape a drawn, trimmed die gives it (a scalar
+    offset becomes one per device): the same filter, whose executables the dies share."""
+    die = jax.eval_shape(lambda k: filt.mismatch(k).trim(filt), jax.random.key(0))
+    shapes = eqx.filter(die, lambda x: isinstance(x, jax.ShapeDtypeStruct))
+    arrays, static = eqx.partition(filt, eqx.is_array)
+    return eqx.combine(
+        jax.tree.map(lambda a, s: jnp.broadcast_to(a, s.shape), arrays, shapes), static
+    )
+
+
 def filters(scenario, config):
     """Name -> filter, every one built from the same scenario."""
     analog = AnalogEKF.from_scenario(scenario, odometer=analog_odometer(scenario, config))
+    analog = in_die_shapes(analog)
     out = {
         "float": HybridEKF.from_scenario(scenario),
         "float_discrete": DiscreteEKF.from_scenario(scenario),
@@ -159,19 +171,15 @@ def _flat(tree):
 def _run_analog(filt, runs, keys, n_dies):
     """:func:`_run_all` of the nominal analog filter through the program of the mismatched
     dies (the filter repeated ``n_dies`` times, the runs dealt out as to the dies): one
-    compiled program serves both. Falls back to :func:`_run_all` where the runs do not
+    compiled program serves both when ``filt`` has a die's parameter shapes
+    (:func:`in_die_shapes`). Falls back to :func:`_run_all` where the runs do not
     deal out evenly."""
     n_runs = runs.u.shape[0]
     if n_runs % n_dies:
         return _run_all(filt, runs, keys)
     arrays, static = eqx.partition(filt, eqx.is_array)
-    # Each parameter in the shape a drawn die gives it (a scalar offset becomes one per
-    # device), so that the executable is the dies' own.
-    die = jax.eval_shape(lambda k: filt.mismatch(k).trim(filt), jax.random.key(0))
-    shapes = eqx.filter(die, lambda x: isinstance(x, jax.ShapeDtypeStruct))
     repeated = eqx.combine(
-        jax.tree.map(lambda a, s: jnp.broadcast_to(a, (n_dies, *s.shape)), arrays, shapes),
-        static,
+        jax.tree.map(lambda a: jnp.broadcast_to(a, (n_dies, *a.shape)), arrays), static
     )
     by_die = jax.tree.map(lambda a: _by_die(a, n_dies), (runs, keys))
     return _flat(_run_dies(repeated, *by_die))

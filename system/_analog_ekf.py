@@ -183,19 +183,14 @@ class AnalogEKF(eqx.Module):
         return type(self)(**{**fields, **changes})
 
     def mismatch(self, key, process=None):
-        """A die: the odometer's and the covariance computer's blocks (Pelgrom), drawn from
-        ``key`` in one random draw."""
-        process = analog.Process.thesis() if process is None else process
+        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
+        return analog.mismatch(key, self, process)
 
-        def deal(normals):
-            odometer = self.odometer.mismatch_from(normals, process)
-            return eqx.tree_at(
-                lambda f: (f.odometer, f.covariance),
-                self,
-                (odometer, self.covariance.mismatch_from(normals, process)),
-            )
-
-        return analog.draw_normals(key, deal)
+    def mismatch_from(self, normals, process):
+        """A die: the odometer's, then the covariance computer's blocks (Pelgrom)."""
+        odometer = self.odometer.mismatch_from(normals, process)
+        covariance = self.covariance.mismatch_from(normals, process)
+        return eqx.tree_at(lambda f: (f.odometer, f.covariance), self, (odometer, covariance))
 
     def trim(self, nominal=None):
         """A die after a per-chip calibration, each step a measurement a designer would do:

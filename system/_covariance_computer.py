@@ -279,8 +279,7 @@ class CovarianceComputer(eqx.Module):
 
     def mismatch(self, key, process=None):
         """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
-        process = analog.Process.thesis() if process is None else process
-        return analog.draw_normals(key, lambda normals: self.mismatch_from(normals, process))
+        return analog.mismatch(key, self, process)
 
     def mismatch_from(self, normals, process):
         """A die: each block's own mismatch; the Mww source as a weak-inversion source."""

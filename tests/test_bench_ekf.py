@@ -64,7 +64,7 @@ def test_nominal_analog_through_the_die_program_equals_a_plain_batch():
     filt = AnalogEKF.from_scenario(sc, odometer=AnalogOdometer.thesis(sc.motor_map, n_substeps=4))
     direct = bench._run_all(filt, runs, keys)
     for n_dies in (2, 3):  # 3 does not divide 4 runs: the plain batch is used
-        got = bench._run_analog(filt, runs, keys, n_dies)
+        got = bench._run_analog(bench.in_die_shapes(filt), runs, keys, n_dies)
         assert_close(got.x, direct.x, rtol=1e-13, atol=1e-15)
         assert_close(got.p, direct.p, rtol=1e-13, atol=1e-18)
 
