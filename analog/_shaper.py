@@ -21,41 +21,10 @@ from analog._angle import AngleMap
 from analog._block import Block, field_array
 from analog._checks import check_finite, check_increasing, check_nonnegative, check_shape
 from analog._diffpair import DiffPair
+from analog._tanh_sum import tanh_sum
 
 SINE_REFS_V = (1.0, 1.5, 2.0, 2.5, 3.0)  # thesis 6.3.2: -2 pi ... 2 pi
 THESIS_TAIL_A = 100e-9
-
-
-@jax.custom_jvp
-def _tanh_sum(v, centre, c0, c1, c2, weights):
-    """sum_i weights_i tanh(c0_i + c1_i u_i + c2_i u_i^2), u_i = v - centre_i, over the
-    last axis of the (N,) terms.
-
-    Its derivative is written out so that every parameter's part is a contraction over the
-    sample axes (one matrix product each) rather than a chain of broadcast reductions: a
-    batched gradient then costs about two forward passes.
-    """
-    u = v[..., None] - centre
-    return jnp.tanh(c0 + u * (c1 + u * c2)) @ weights
-
-
-@_tanh_sum.defjvp
-def _tanh_sum_jvp(primals, tangents):
-    v, centre, c0, c1, c2, weights = primals
-    dv, d_centre, dc0, dc1, dc2, d_weights = tangents
-    u = v[..., None] - centre
-    t = jnp.tanh(c0 + u * (c1 + u * c2))
-    slope = (1.0 - t * t) * weights  # d out / d argument_i
-    du_slope = slope * (c1 + 2.0 * c2 * u)  # d out / d u_i
-    d_out = (
-        t @ d_weights
-        + slope @ dc0
-        + (slope * u) @ dc1
-        + (slope * u * u) @ dc2
-        + dv * jnp.sum(du_slope, axis=-1)
-        - du_slope @ d_centre
-    )
-    return t @ weights, d_out
 
 
 class TanhSumShaper(Block):
@@ -101,7 +70,7 @@ class TanhSumShaper(Block):
         if self.pairs.early_voltage is None:  # ideal tails: (6.4) as it stands
             weights = np.asarray(self.signs, dtype=float) * self.pairs.i_bias
             c0, c1, c2 = self.pairs.argument_polynomial(self.v_ref)
-            return _tanh_sum(v_theta, self.v_ref, c0, c1, c2, weights) - self.i_sink
+            return tanh_sum(v_theta, self.v_ref, c0, c1, c2, weights) - self.i_sink
         # A product, not a sum over the short pairs axis: XLA on CPU reduces that slowly.
         return self.pair_currents(v_theta) @ np.ones(self.n_pairs) - self.i_sink
 
