@@ -52,12 +52,14 @@ class Config:
 
     @classmethod
     def quick(cls):
+        """CI-sized: shorter fits and Monte Carlos; tuning at the thesis's power only
+        (each fit is its own compiled program)."""
         return cls(
             tune_steps=400,
             mc_draws=256,
             robust_draws=8,
             robust_steps=5,
-            power_factors=(1.0, 2.0),
+            power_factors=(1.0,),
             area_factors=(1, 16),
         )
 

@@ -60,12 +60,13 @@ class Config:
 
     @classmethod
     def quick(cls):
-        """CI-sized: few short runs, 8 and 16 bits, a short positive-definiteness run."""
+        """CI-sized: few short runs, 16 bits only (each word length is its own compiled
+        program), no long positive-definiteness run."""
         return cls(
             n_runs=4,
             n_commands=40,
             n_dies=2,
-            word_bits=(8, 16),
+            word_bits=(16,),
             long_steps=0,  # no long run: its executables are a third of the bench
             long_steps_analog=0,
             measure_every=(1, 4),
@@ -164,6 +165,18 @@ def _by_die(a, n_dies):
     return a[idx].reshape(n_dies, per_die, *a.shape[1:])
 
 
+# Whole trees reshaped in one program each, not leaf by leaf in eagerly compiled operations.
+@functools.partial(jax.jit, static_argnums=1)
+def _deal(tree, n_dies):
+    return jax.tree.map(lambda a: _by_die(a, n_dies), tree)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _repeat(tree, n):
+    return jax.tree.map(lambda a: jnp.broadcast_to(a, (n, *a.shape)), tree)
+
+
+@jax.jit
 def _flat(tree):
     return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), tree)
 
@@ -178,11 +191,8 @@ def _run_analog(filt, runs, keys, n_dies):
     if n_runs % n_dies:
         return _run_all(filt, runs, keys)
     arrays, static = eqx.partition(filt, eqx.is_array)
-    repeated = eqx.combine(
-        jax.tree.map(lambda a: jnp.broadcast_to(a, (n_dies, *a.shape)), arrays), static
-    )
-    by_die = jax.tree.map(lambda a: _by_die(a, n_dies), (runs, keys))
-    return _flat(_run_dies(repeated, *by_die))
+    repeated = eqx.combine(_repeat(arrays, n_dies), static)
+    return _flat(_run_dies(repeated, *_deal((runs, keys), n_dies)))
 
 
 def _scores(results, runs):
@@ -302,9 +312,7 @@ def run(config: Config) -> BenchOutput:
     # Mismatched analog dies, each trimmed, each on a share of the runs.
     nominal = bank["analog"]
     dies = _trimmed_dies(nominal, jax.random.split(k_dies, config.n_dies))
-    die_runs, die_keys = (
-        jax.tree.map(lambda a: _by_die(a, config.n_dies), t) for t in (runs, noise_keys)
-    )
+    die_runs, die_keys = _deal((runs, noise_keys), config.n_dies)
     flat, flat_runs = _flat(_run_dies(dies, die_runs, die_keys)), _flat(die_runs)
     scores["analog_mismatch"] = {
         **_scores(flat, flat_runs),

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benches._machine import exclusive
 from benches._report import BenchOutput, Table
 from system import AnalogOdometer, odometry_closed_form
 from system._montecarlo import (
@@ -45,9 +46,6 @@ from system._reference import simulate_scipy
 
 PROBE_FLAG = "--sharded-probe"
 READY = "compiled"  # what the probe child prints before it waits to time
-
-
-TIMED = True  # its figures are timings: it runs with the machine to itself
 
 
 @dataclass(frozen=True)
@@ -486,21 +484,24 @@ def _run(config, probe):
         for job in [*built.values(), *grad_jobs, *batched_jobs]:
             job.result()
     compile_phase_s = time.perf_counter() - t0
-    if probe is not None:
-        probe.wait_ready()
-    measured = _measure_points(built, config.min_run_s)
-    data = {
-        "by_instances": {str(n): measured[(n, config.steps_for(n))] for n in config.instances},
-        "by_steps": {str(k): measured[(config.steps_instances, k)] for k in config.steps},
-        "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.min_run_s),
-        "grad_batched": _batched_grad_data(batched_jobs, grad_dies, u_grad, config.min_run_s),
-        # Compiles run side by side (and beside the probe child's), so one compile's wall s
-        # is longer than it would be alone; the phase is what a user waits for.
-        "compile_phase_s": compile_phase_s,
-        "compile_workers": config.compile_workers,
-    }
-    u_scipy = command_sequences(k_scipy, config.scipy_sequences, config.instance_steps)
-    data["scipy"] = scipy_rate(odometer, u_scipy, config.dt)
+    # Compiling shares the cores with the other benches; timing does not.
+    with exclusive():
+        if probe is not None:
+            probe.wait_ready()
+        measured = _measure_points(built, config.min_run_s)
+        data = {
+            "by_instances": {str(n): measured[(n, config.steps_for(n))] for n in config.instances},
+            "by_steps": {str(k): measured[(config.steps_instances, k)] for k in config.steps},
+            "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.min_run_s),
+            "grad_batched": _batched_grad_data(batched_jobs, grad_dies, u_grad, config.min_run_s),
+            # Compiles run side by side (beside the probe child's and other benches'), so one
+            # compile's wall s is longer than alone; the phase is what a user waits for.
+            "compile_phase_s": compile_phase_s,
+            "compile_workers": config.compile_workers,
+        }
+        u_scipy = command_sequences(k_scipy, config.scipy_sequences, config.instance_steps)
+        data["scipy"] = scipy_rate(odometer, u_scipy, config.dt)
+        sharded = None if probe is None else probe.result()
     best = max(v["instance_steps_per_s"] for v in data["by_instances"].values())
     data["instance_steps_per_s"] = best
     data["scipy_instance_steps_per_s"] = data["scipy"]["instance_steps_per_s"]
@@ -509,7 +510,7 @@ def _run(config, probe):
     # is beside it, where the backward loop's overhead weighs more.
     data["grad_over_forward"] = data["grad_batched"]["grad_over_forward"]
     data["grad_over_forward_single"] = data["grad"]["grad_over_forward"]
-    data["sharded"] = None if probe is None else probe.result()
+    data["sharded"] = sharded
     return data, odometer
 
 

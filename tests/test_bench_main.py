@@ -11,7 +11,7 @@ import benches._runner as runner
 FAKES = {
     "fake_a": "NEEDS = ()\n",
     "fake_b": 'NEEDS = ("fake_a",)\n',
-    "fake_t": "TIMED = True\n",
+    "fake_t": "",
 }
 BODY = """
 from dataclasses import dataclass
@@ -52,17 +52,14 @@ def test_a_summary_bench_runs_after_what_it_needs():
     assert runner.plan(["ekf", "energy_snr"]) == ["ekf", "throughput", "odometry", "energy_snr"]
 
 
-def test_schedule_honours_needs_jobs_and_a_timed_bench_alone(fakes):
+def test_schedule_honours_needs_and_jobs(fakes):
     order = runner.plan(["fake_a", "fake_b", "fake_t"])
-    # Idle: the timed bench first, alone; nothing starts beside it.
-    assert runner.next_to_start(order, {}, [], 2) == ["fake_t"]
-    assert runner.next_to_start(["fake_a", "fake_b"], {}, ["fake_t"], 2) == []
+    assert runner.next_to_start(order, {}, [], 2) == ["fake_a", "fake_t"]
     # fake_b waits for fake_a; the job limit counts what runs.
-    assert runner.next_to_start(["fake_a", "fake_b"], {"fake_t": {}}, [], 2) == ["fake_a"]
-    assert runner.next_to_start(["fake_b"], {}, ["fake_a"], 2) == []
-    assert runner.next_to_start(["fake_b"], {"fake_a": {}}, [], 1) == ["fake_b"]
-    # The timed bench waits for the machine to be idle.
-    assert runner.next_to_start(["fake_t"], {}, ["fake_a"], 4) == []
+    assert runner.next_to_start(["fake_b", "fake_t"], {}, ["fake_a"], 2) == ["fake_t"]
+    assert runner.next_to_start(["fake_b"], {}, ["fake_a", "fake_t"], 4) == []
+    assert runner.next_to_start(["fake_b"], {"fake_a": {}}, ["fake_t"], 2) == ["fake_b"]
+    assert runner.next_to_start(["fake_b"], {"fake_a": {}}, ["fake_t"], 1) == []
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
@@ -78,3 +75,82 @@ def test_main_runs_every_bench_and_passes_results_on(fakes, jobs):
 def test_bad_jobs_is_refused():
     with pytest.raises(SystemExit):
         runner.main(["--jobs", "0"])
+
+
+CONFIG = """
+from dataclasses import dataclass
+from benches._report import BenchOutput
+
+@dataclass(frozen=True)
+class Config:
+    @classmethod
+    def quick(cls):
+        return cls()
+
+    @classmethod
+    def full(cls):
+        return cls()
+"""
+HEARTBEAT = """
+import os, time
+
+def run(config):
+    # A bench that works: a time stamp every few ms for 3 s (all of them when paused).
+    path = os.environ["FAKE_DIR"] + "/beats"
+    with open(path + ".tmp", "w") as f:
+        f.write("started")
+    os.replace(path + ".tmp", path + ".started")
+    beats, end = [], time.time() + 3.0
+    while time.time() < end:
+        beats.append(time.time())
+        time.sleep(0.005)
+    return BenchOutput(data={"beats": beats})
+"""
+TIMING = """
+import os, time
+from benches._machine import exclusive
+
+def run(config):
+    # Compiles (here: waits) beside the other bench, then times with the machine alone.
+    while not os.path.exists(os.environ["FAKE_DIR"] + "/beats.started"):
+        time.sleep(0.01)
+    time.sleep(0.2)
+    with exclusive():
+        start = time.time()
+        time.sleep(0.6)
+        end = time.time()
+    return BenchOutput(data={"window": [start, end]})
+"""
+FAILING = """
+def run(config):
+    raise ValueError("a bench that breaks")
+"""
+
+
+def _benches(tmp_path, monkeypatch, bodies):
+    for name, body in bodies.items():
+        (tmp_path / f"{name}.py").write_text(CONFIG + body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("FAKE_DIR", str(tmp_path))
+    monkeypatch.setattr(runner, "BENCHES", {n: n for n in bodies})
+
+
+@pytest.mark.skipif(not runner.CAN_PAUSE, reason="pausing needs POSIX signals")
+def test_a_bench_times_with_the_others_paused(tmp_path, monkeypatch):
+    _benches(tmp_path, monkeypatch, {"beating": HEARTBEAT, "timing": TIMING})
+    out = tmp_path / "out"
+    assert runner.main(["--jobs", "2", "--out", str(out)]) == 0
+    beats = json.loads((out / "beating.json").read_text())
+    start, end = json.loads((out / "timing.json").read_text())["window"]
+    # The other bench ran before and after the window, and not inside it (the margin is
+    # the time a signal takes to land).
+    stamps = beats["beats"]
+    assert min(stamps) < start and max(stamps) > end
+    assert not [t for t in stamps if start + 0.05 < t < end - 0.05]
+    assert beats["meta"]["paused_s"] >= 0.5
+
+
+def test_a_failing_bench_stops_the_run_with_its_traceback(tmp_path, monkeypatch):
+    _benches(tmp_path, monkeypatch, {"beating": HEARTBEAT, "failing": FAILING})
+    with pytest.raises(RuntimeError, match=r"(?s)bench failing failed.*a bench that breaks"):
+        runner.main(["--jobs", "2", "--out", str(tmp_path / "out")])
