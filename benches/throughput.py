@@ -63,6 +63,7 @@ class Config:
     shard_instances: int = 1000  # dies of the sharded probe (a multiple of shard_devices)
     shard_steps: int = 10
     min_run_s: float = 0.2  # short calls are repeated until this much run time, s
+    grad_min_run_s: float = 0.5  # forward + gradient pairs: until 2x this much (a ratio)
     compile_workers: int = 2  # executables compiled at once (one per core)
     dt: float = 0.5  # world s per command
     seed: int = 0
@@ -83,6 +84,7 @@ class Config:
             scipy_sequences=1,
             shard_devices=0,
             min_run_s=0.1,
+            grad_min_run_s=0.15,
         )
 
     @classmethod
@@ -98,6 +100,7 @@ class Config:
             grad_sequences=1,
             shard_devices=0,
             min_run_s=0.0,
+            grad_min_run_s=0.0,
         )
 
     def steps_for(self, instances):
@@ -492,8 +495,10 @@ def _run(config, probe):
         data = {
             "by_instances": {str(n): measured[(n, config.steps_for(n))] for n in config.instances},
             "by_steps": {str(k): measured[(config.steps_instances, k)] for k in config.steps},
-            "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.min_run_s),
-            "grad_batched": _batched_grad_data(batched_jobs, grad_dies, u_grad, config.min_run_s),
+            "grad": _measure_grad(*grad_jobs, odometer, config.grad_steps, config.grad_min_run_s),
+            "grad_batched": _batched_grad_data(
+                batched_jobs, grad_dies, u_grad, config.grad_min_run_s
+            ),
             # Compiles run side by side (beside the probe child's and other benches'), so one
             # compile's wall s is longer than alone; the phase is what a user waits for.
             "compile_phase_s": compile_phase_s,
