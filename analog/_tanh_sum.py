@@ -116,7 +116,11 @@ def _tanh_sum_jvp(primals, tangents):
     params = [jnp.broadcast_to(p, (n,)) for p in (centre, c0, c1, c2, weights)]
     u = v[..., None] - params[0]
     t = jnp.tanh(params[1] + u * (params[2] + u * params[3]))
-    # d out / d v is kept from the forward pass: its cotangent is then one product.
-    dout_dv = ((1.0 - t * t) * (params[2] + 2.0 * params[3] * u)) @ params[4]
+    w = params[4]
+    # The output and d out / d v (kept: its cotangent is then one product) in one pass
+    # over the (samples x pairs) terms, nothing of that size stored.
+    out, dout_dv = _sum_together(
+        (t * w, (1.0 - t * t) * (params[2] + 2.0 * params[3] * u) * w), (u.ndim - 1,)
+    )
     d_params = [jnp.broadcast_to(d, (n,)) for d in tangents[1:]]
-    return t @ params[4], dv * dout_dv + _bind(v, *params, *d_params)
+    return out, dv * dout_dv + _bind(v, *params, *d_params)
