@@ -31,6 +31,7 @@ def angle_grid(n_points=801, theta_max=2.0 * jnp.pi):
     return jnp.linspace(-theta_max, theta_max, n_points)
 
 
+@eqx.filter_jit  # one program, not its operations dispatched (and compiled) one by one
 def fitting_error(shaper, theta=None):
     """RMS and max of dI/A - target(theta), A the least-squares amplitude in A.
 

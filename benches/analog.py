@@ -7,6 +7,7 @@ dI_1,max dI_2,max / I_x for the multiplier), not percent.
 
 from dataclasses import dataclass
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -193,34 +194,45 @@ def shaper_section(cls, config, key):
     }
 
 
-def gilbert_section(config, key):
+def _gilbert_curves(m):
+    """RMS error / full scale of each di_2 curve of the multiplier's static map."""
     d1 = jnp.linspace(-20e-9, 20e-9, 81)
     d2 = jnp.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])
     exact = d1[:, None] * d2[None, :] / 100e-9
+    out = m(d1[:, None], d2[None, :])
+    return jnp.sqrt(jnp.mean((out - exact) ** 2, axis=0)) / m.full_scale(20e-9, 20e-9)
 
-    def curve_rms(m):
-        out = m(d1[:, None], d2[None, :])
-        return jnp.sqrt(jnp.mean((out - exact) ** 2, axis=0)) / m.full_scale(20e-9, 20e-9)
 
+# Each a compiled program: evaluated eagerly, every operation would compile on its own.
+_curve_rms = eqx.filter_jit(_gilbert_curves)
+_worst = eqx.filter_jit(lambda m: jnp.max(_gilbert_curves(m)))
+
+
+@eqx.filter_jit
+def _gilbert_monte_carlo(nominal, keys):
+    """Dies drawn from ``keys``; each one's worst curve as drawn and after a one-point trim
+    of its output offset at zero input (what a designer would calibrate: the remainder is
+    gain error and input-offset feedthrough)."""
+    draws = jax.vmap(lambda k: analog.mismatch(k, nominal))(keys)
+    raw = jax.vmap(lambda m: jnp.max(_gilbert_curves(m)))(draws)
+    trimmed = jax.vmap(
+        lambda m: jnp.max(_gilbert_curves(m.replace(i_offset_out=m.i_offset_out - m(0.0, 0.0))))
+    )(draws)
+    return draws, raw, trimmed
+
+
+def gilbert_section(config, key):
+    d2 = jnp.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])
     nominal = GilbertMultiplier.thesis()
     ratios = np.array([1.0, 0.998, 0.995, 0.99, 0.98, 0.95])
-    body = {
-        f"{r:.3f}": float(jnp.max(curve_rms(nominal.replace(kappa_core=0.7 * r)))) for r in ratios
-    }
+    body = {f"{r:.3f}": float(_worst(nominal.replace(kappa_core=0.7 * r))) for r in ratios}
     # Which kappa ratio reproduces the thesis's 0.6 % (the error is linear in 1 - r here).
     per_unit = body["0.990"] / 0.01
-    keys = jax.random.split(key, config.mc_draws)
-    draws = jax.vmap(lambda k: analog.mismatch(k, nominal))(keys)
-    raw = jax.vmap(lambda m: jnp.max(curve_rms(m)))(draws)
-    # A one-point trim removes each instance's output offset at zero input (what a designer
-    # would calibrate): the remainder is gain error and input-offset feedthrough.
-    trimmed = jax.vmap(
-        lambda m: jnp.max(curve_rms(m.replace(i_offset_out=m.i_offset_out - m(0.0, 0.0))))
-    )(draws)
+    draws, raw, trimmed = _gilbert_monte_carlo(nominal, jax.random.split(key, config.mc_draws))
     return {
         "thesis_sweep": {
-            "worst_rms_rel": float(jnp.max(curve_rms(nominal))),
-            "rms_rel_by_di2": np.asarray(curve_rms(nominal)).tolist(),
+            "worst_rms_rel": float(_worst(nominal)),
+            "rms_rel_by_di2": np.asarray(_curve_rms(nominal)).tolist(),
             "di2_a": np.asarray(d2).tolist(),
             "thesis_worst_rms_rel": 0.006,
             "full_scale_a": float(nominal.full_scale(20e-9, 20e-9)),

@@ -92,6 +92,7 @@ class Config:
         )
 
 
+@jax.jit
 def snr_of(poses, refs):
     """SNR per die over all its sequences (errors pooled, full scale per sequence)."""
     per_seq = jax.vmap(jax.vmap(position_snr), in_axes=(0, None))(poses, refs)
@@ -191,18 +192,23 @@ def step_convergence(odometer, u, config):
     is 4th order; a reset costs O(h) (its crossing is located exactly, but the x, y
     Simpson rule straddles the jump in V_theta), so with wraps the error is 1st order."""
     counts = sorted(config.substep_counts)
-    fine = odometer.replace_substeps(8 * counts[-1]).simulate(u, config.dt)
+    fine = _poses(odometer.replace_substeps(8 * counts[-1]), u, config.dt)
     out = {
         "reference_substeps": 8 * counts[-1],
-        "wraps": int(jnp.max(jnp.abs(fine.pose[:, 2])) // (2 * jnp.pi)),
+        "wraps": int(np.max(np.abs(fine[:, 2])) // (2 * np.pi)),
     }
     for n in counts:
-        run = odometer.replace_substeps(n).simulate(u, config.dt)
+        run = _poses(odometer.replace_substeps(n), u, config.dt)
         out[str(n)] = {
-            "position_m": float(jnp.max(jnp.abs(run.pose[:, :2] - fine.pose[:, :2]))),
-            "heading_rad": float(jnp.max(jnp.abs(run.pose[:, 2] - fine.pose[:, 2]))),
+            "position_m": float(np.max(np.abs(run[:, :2] - fine[:, :2]))),
+            "heading_rad": float(np.max(np.abs(run[:, 2] - fine[:, 2]))),
         }
     return out
+
+
+@eqx.filter_jit  # one program per substep count, not the netlist's operations one by one
+def _poses(odometer, u, dt):
+    return odometer.simulate(u, dt).pose
 
 
 def throughput_summary(measured):

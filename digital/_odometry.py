@@ -99,6 +99,11 @@ def odometry_closed_form(u, c=THESIS_MOTOR_MAP, dt=THESIS_DT, pose0=(0.0, 0.0, 0
     """
     _check_commands(u)
     _check_map(c, dt)
+    return _closed_form(*(jnp.asarray(a, dtype=jnp.float64) for a in (u, c, dt, pose0)))
+
+
+@jax.jit  # one program, not a dozen eagerly dispatched (each compiled) operations
+def _closed_form(u, c, dt, pose0):
     vw = motor_map(u, c)
     v, w = vw[:, 0], vw[:, 1]
     pose0 = jnp.asarray(pose0, dtype=jnp.float64)
@@ -112,6 +117,7 @@ def odometry_closed_form(u, c=THESIS_MOTOR_MAP, dt=THESIS_DT, pose0=(0.0, 0.0, 0
     return jnp.stack([x, y, theta], axis=-1)
 
 
+@jax.jit
 def position_snr(trajectory, reference):
     """SNR of a computed trajectory against a reference, full scale over RMS error.
 
