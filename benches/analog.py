@@ -194,18 +194,23 @@ def shaper_section(cls, config, key):
     }
 
 
+DI_1_A = np.linspace(-20e-9, 20e-9, 81)  # the multiplier sweep: input 1 along each curve
+DI_2_A = np.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])  # ... one curve per input 2
+
+
 def _gilbert_curves(m):
     """RMS error / full scale of each di_2 curve of the multiplier's static map."""
-    d1 = jnp.linspace(-20e-9, 20e-9, 81)
-    d2 = jnp.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])
-    exact = d1[:, None] * d2[None, :] / 100e-9
-    out = m(d1[:, None], d2[None, :])
+    exact = DI_1_A[:, None] * DI_2_A[None, :] / 100e-9
+    out = m(DI_1_A[:, None], DI_2_A[None, :])
     return jnp.sqrt(jnp.mean((out - exact) ** 2, axis=0)) / m.full_scale(20e-9, 20e-9)
 
 
-# Each a compiled program: evaluated eagerly, every operation would compile on its own.
+# A compiled program: evaluated eagerly, every operation would compile on its own.
 _curve_rms = eqx.filter_jit(_gilbert_curves)
-_worst = eqx.filter_jit(lambda m: jnp.max(_gilbert_curves(m)))
+
+
+def _worst(m):
+    return float(np.max(np.asarray(_curve_rms(m))))
 
 
 @eqx.filter_jit
@@ -222,18 +227,17 @@ def _gilbert_monte_carlo(nominal, keys):
 
 
 def gilbert_section(config, key):
-    d2 = jnp.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])
     nominal = GilbertMultiplier.thesis()
     ratios = np.array([1.0, 0.998, 0.995, 0.99, 0.98, 0.95])
-    body = {f"{r:.3f}": float(_worst(nominal.replace(kappa_core=0.7 * r))) for r in ratios}
+    body = {f"{r:.3f}": _worst(nominal.replace(kappa_core=0.7 * r)) for r in ratios}
     # Which kappa ratio reproduces the thesis's 0.6 % (the error is linear in 1 - r here).
     per_unit = body["0.990"] / 0.01
     draws, raw, trimmed = _gilbert_monte_carlo(nominal, jax.random.split(key, config.mc_draws))
     return {
         "thesis_sweep": {
-            "worst_rms_rel": float(_worst(nominal)),
+            "worst_rms_rel": _worst(nominal),
             "rms_rel_by_di2": np.asarray(_curve_rms(nominal)).tolist(),
-            "di2_a": np.asarray(d2).tolist(),
+            "di2_a": DI_2_A.tolist(),
             "thesis_worst_rms_rel": 0.006,
             "full_scale_a": float(nominal.full_scale(20e-9, 20e-9)),
         },

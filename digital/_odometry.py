@@ -106,7 +106,6 @@ def odometry_closed_form(u, c=THESIS_MOTOR_MAP, dt=THESIS_DT, pose0=(0.0, 0.0, 0
 def _closed_form(u, c, dt, pose0):
     vw = motor_map(u, c)
     v, w = vw[:, 0], vw[:, 1]
-    pose0 = jnp.asarray(pose0, dtype=jnp.float64)
     delta = w * dt
     zero = jnp.zeros(1)
     theta = pose0[2] + jnp.concatenate([zero, jnp.cumsum(delta)])
