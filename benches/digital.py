@@ -24,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import digital
+import robot
 from benches._report import BenchOutput, Table
 from digital import FixedPointOdometer, OpCount, QFormat
 
@@ -35,7 +36,7 @@ class Config:
     words: tuple = (8, 12, 16, 24, 32)
     trajectories: int = 256
     steps: int = 100
-    dt: float = digital.THESIS_DT
+    dt: float = robot.THESIS_DT
     trig: str = "taylor"
     rounding: str = "half_up"
     overflow: str = "saturate"
@@ -59,7 +60,7 @@ class Config:
 
 def _odometer(config, word):
     # positions sized so that no command sequence can overflow: |x|, |y| <= v_max K dt
-    v_max = float(np.abs(np.asarray(digital.THESIS_MOTOR_MAP)[0]).sum())
+    v_max = float(np.abs(np.asarray(robot.THESIS_MOTOR_MAP)[0]).sum())
     return FixedPointOdometer.thesis(
         word,
         dt=config.dt,
@@ -77,16 +78,16 @@ def _nonzero(ops):
 def odometry_section(config):
     rng = np.random.default_rng(config.seed)
     u = rng.uniform(-1.0, 1.0, (config.trajectories, config.steps, 2))
-    ref = jax.vmap(lambda u: digital.odometry_closed_form(u, dt=config.dt))(jnp.asarray(u))
-    run = jax.jit(jax.vmap(lambda odo, u: odo.run(u), in_axes=(None, 0)))
-    omega = np.abs(np.asarray(digital.motor_map(u))[..., 1])
+    ref = jax.vmap(lambda u: robot.odometry_closed_form(u, dt=config.dt))(jnp.asarray(u))
+    run = jax.jit(jax.vmap(lambda odo, u: odo.run(u, odo.dt), in_axes=(None, 0)))
+    omega = np.abs(np.asarray(robot.body_velocities(u))[..., 1])
 
     by_bits, formats = {}, {}
     for word in config.words:
         odo = _odometer(config, word)
         out = run(odo, jnp.asarray(u))
-        snr = np.asarray(digital.position_snr(out.trajectory, ref))
-        err = np.asarray(jnp.abs(out.trajectory[..., :2] - ref[..., :2]))
+        snr = np.asarray(robot.position_snr(out.pose, ref))
+        err = np.asarray(jnp.abs(out.pose[..., :2] - ref[..., :2]))
         count = odo.step_ops()
         arc, straight = count.path("arc"), count.path("straight")
         straight_share = float(np.mean(omega < float(odo.omega_min.value)))
@@ -105,7 +106,7 @@ def odometry_section(config):
             "snr_max": float(np.max(snr)),
             "max_error_m": float(err.max()),
             "rms_error_m": float(np.sqrt(np.mean(err**2))),
-            "overflows": int(np.asarray(out.overflows).sum()),
+            "overflows": int(np.asarray(out.overflowed).sum()),
             "omega_min_rad_s": float(odo.omega_min.value),
             "straight_share": straight_share,
             "ops_arc": _nonzero(summary["arc"]["ops"]),
@@ -128,7 +129,7 @@ def odometry_section(config):
             "trajectories": config.trajectories,
             "steps": config.steps,
             "dt_s": config.dt,
-            "motor_map": np.asarray(digital.THESIS_MOTOR_MAP).tolist(),
+            "motor_map": np.asarray(robot.THESIS_MOTOR_MAP).tolist(),
             "trig": config.trig,
             "rounding": config.rounding,
             "overflow": config.overflow,

@@ -1,7 +1,7 @@
 """The EKF bench: float, analog and fixed-point filters on the same truth runs (thesis 7.4).
 
 ``python -m benches --only ekf`` writes ``ekf.json`` / ``ekf.md`` / figures. Every filter
-sees the same drawn runs (:func:`system.simulate_scenario`: motor noise, range noise, an
+sees the same drawn runs (:func:`robot.simulate_scenario`: motor noise, range noise, an
 honest initial estimate) and is scored against the same truth: position RMSE (m), mean
 NEES (3 dof) and NIS (1 dof) beside their 95 % chi-square intervals, the smallest
 eigenvalue of P, and energy per update and per second of operation from each filter's
@@ -19,21 +19,23 @@ import numpy as np
 
 from benches._report import BenchOutput, Table
 from digital import FixedPointEKF
+from robot import (
+    Scenario,
+    chi2_interval,
+    circling_commands,
+    nees,
+    nis,
+    position_rmse,
+    simulate_scenario,
+)
 from system import (
     AnalogEKF,
     AnalogOdometer,
     DiscreteEKF,
     HybridEKF,
-    Scenario,
-    chi2_interval,
     compensate_residual,
-    nees,
-    nis,
-    position_rmse,
     scaled_area,
-    simulate_scenario,
 )
-from system._scenario import circling_commands
 
 PRESETS = ("thesis", "datasheet")  # digital energy models, both filters priced alike
 HEADLINE_PRESET = "thesis"  # the thesis's own assumptions (5 cycles/op, 100 uA/MHz, 3 V)
@@ -145,7 +147,7 @@ def _trimmed_dies(nominal, keys):
 def _measured_every(runs, scenario):
     """``runs`` (drawn with every range measured) as ``scenario`` measures them: the same
     truth and noise, ranges kept every ``scenario.measure_every`` commands. What
-    :func:`system.simulate_scenario` draws from the same keys, without a new program."""
+    :func:`robot.simulate_scenario` draws from the same keys, without a new program."""
     measured = jnp.broadcast_to(scenario.measured, runs.measured.shape)
     return runs._replace(measured=measured, z=jnp.where(measured, runs.z, 0.0))
 
@@ -278,7 +280,7 @@ def interval_scan(bank, scenario, every, noise_keys, config):
 
 def long_run_min_eig(filt, scenario, steps, key):
     """Smallest eigenvalue and largest asymmetry of P over one run of ``steps`` commands
-    that keep the robot circling near its start (:func:`system._scenario.circling_commands`)."""
+    that keep the robot circling near its start (:func:`robot.circling_commands`)."""
     long = replace(scenario, n_commands=steps, truth_substeps=1)
     k_u, k_run = jax.random.split(key)
     u = circling_commands(k_u, steps)

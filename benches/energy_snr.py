@@ -10,7 +10,7 @@ operation time (K dt / tau_scale); its SNR is the Monte Carlo under transient no
 mismatch (p50 over dies). Digital energy is K x the counted operations of one step under
 the thesis's assumptions (5 cycles an operation, 100 uA/MHz, 3 V) and an MSP430 data
 sheet; its SNR is measured on the same sequences. Both SNRs are position full scale over
-RMS position error (:func:`system.position_snr`), pooled over the sequences.
+RMS position error (:func:`robot.position_snr`), pooled over the sequences.
 
 EKF: one update cycle (the commands between two ranges and the update), energies from
 each filter's cost model as the EKF bench reports them; SNR = position full scale of the
@@ -36,10 +36,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import digital
+import robot
 from analog._constants import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
 from benches import odometry as odometry_bench
 from benches._report import BenchOutput, Table
-from system import odometry_closed_form, position_snr
+from robot import odometry_closed_form, position_snr
 
 NEEDS = ("odometry", "ekf")
 WORDS = (8, 12, 16, 24, 32)
@@ -80,13 +81,13 @@ def digital_odometry(odometry_config, words):
     u = odometry_bench.test_commands(odometry_config)
     dt = odometry_config.dt
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=dt))(u)
-    v_max = float(np.abs(np.asarray(digital.THESIS_MOTOR_MAP)[0]).sum())
+    v_max = float(np.abs(np.asarray(robot.THESIS_MOTOR_MAP)[0]).sum())
     out = {}
     for word in words:
         odo = digital.FixedPointOdometer.thesis(
             word, dt=dt, position_range=v_max * odometry_config.n_commands * dt
         )
-        traj = jax.vmap(lambda uu, o=odo: o.run(uu).trajectory)(u)
+        traj = jax.vmap(lambda uu, o=odo: o.run(uu, o.dt).pose)(u)
         snr = 1.0 / jnp.sqrt(jnp.mean(1.0 / jax.vmap(position_snr)(traj, refs) ** 2))
         arc = digital.cost_summary(odo.step_ops().path("arc"))
         out[str(word)] = {

@@ -14,7 +14,8 @@ import numpy as np
 
 from analog import fit, tune_shaper
 from benches._report import BenchOutput, Table
-from system import AnalogOdometer, odometry_closed_form, position_snr
+from robot import odometry_closed_form, position_snr
+from system import AnalogOdometer
 from system._calibration import (
     calibrate_dies,
     compensate_residual,
@@ -208,7 +209,7 @@ def step_convergence(odometer, u, config):
 
 @eqx.filter_jit  # one program per substep count, not the netlist's operations one by one
 def _poses(odometer, u, dt):
-    return odometer.simulate(u, dt).pose
+    return odometer.run(u, dt).pose
 
 
 def throughput_summary(measured):
@@ -491,12 +492,15 @@ def _plot_fig611(path, thesis, tuned):
     t = np.arange(31)
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     for name, o, style in (("thesis", thesis, "-"), ("tuned", tuned, "--")):
-        run = o.simulate(u, 1.0)
+        run = o.run(u, 1.0)
         pose = np.asarray(run.pose)
         for i in range(2):
             axes[i].plot(t, pose[:, i], style, label=f"analog, {name}")
         axes[2].plot(
-            t, 2 * np.pi * (np.asarray(run.v_theta) - 2.0), style, label=f"{name}: 2π(V_θ - 2 V)"
+            t,
+            2 * np.pi * (np.asarray(run.diagnostics.v_theta) - 2.0),
+            style,
+            label=f"{name}: 2π(V_θ - 2 V)",
         )
     for i, label in enumerate(("x (m)", "y (m)")):
         axes[i].plot(t, ideal[:, i], "k:", label="ideal (4.2)")

@@ -33,7 +33,8 @@ import numpy as np
 
 from benches._machine import exclusive
 from benches._report import BenchOutput, Table
-from system import AnalogOdometer, odometry_closed_form
+from robot import odometry_closed_form
+from system import AnalogOdometer
 from system._montecarlo import (
     command_sequences,
     device_mesh,
@@ -234,7 +235,7 @@ def _build_grad(odometer, u, dt, pool):
     params, static = eqx.partition(odometer, eqx.is_array)
 
     def loss(p):
-        return jnp.mean((eqx.combine(p, static).simulate(u, dt).pose - ref) ** 2)
+        return jnp.mean((eqx.combine(p, static).run(u, dt).pose - ref) ** 2)
 
     return pool.submit(_compiled, loss, params), pool.submit(_compiled, jax.grad(loss), params)
 
@@ -280,7 +281,7 @@ def _build_batched_grad(dies, u, dt, pool):
 
     def loss(p):
         def one(o):
-            poses = jax.vmap(lambda uu: o.simulate(uu, dt).pose)(u)
+            poses = jax.vmap(lambda uu: o.run(uu, dt).pose)(u)
             return jnp.mean((poses - refs) ** 2)
 
         return jnp.sum(jax.vmap(one)(eqx.combine(p, static)))

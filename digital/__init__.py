@@ -6,13 +6,15 @@
   compares, ten :class:`Rounding` modes and two :class:`Overflow` modes; overflows are
   flagged on values and counted by ``overflow_tally``.
 - Functions: ``sin_cos`` (Taylor or CORDIC), ``sqrt``, ``wrap_angle``.
-- Odometry (4.2): ``odometry_closed_form`` (float64 reference) and
-  :class:`FixedPointOdometer` (the twin), ``position_snr`` beside ``thesis_snr`` (2**M).
+- Odometry (4.2): :class:`FixedPointOdometer`, the twin of :class:`robot.ClosedFormOdometer`
+  (both :class:`robot.AbstractOdometer`), ``thesis_snr`` (2**M).
+- The range EKF: :class:`FixedPointEKF`, a :class:`robot.AbstractRangeFilter`.
 - Cost: ``count_ops`` counts what a computation executes; :class:`CycleModel` and
   :class:`PowerModel` turn counts into cycles and energy (``cost_summary``).
 
-Importing the package turns on float64 (and so int64) in JAX: fixed-point words are held in
-int64 and their full-precision products need up to 62 magnitude bits.
+It builds on :mod:`robot` (the problem) and imports nothing else of the project. Importing
+the package turns on float64 (and so int64) in JAX: fixed-point words are held in int64 and
+their full-precision products need up to 62 magnitude bits.
 """
 
 import jax
@@ -29,7 +31,12 @@ from digital._cost import (  # noqa: E402
     cycle_presets,
     energy_presets,
 )
-from digital._ekf import EKFFormats, EKFState, FixedEKFResult, FixedPointEKF  # noqa: E402
+from digital._ekf import (  # noqa: E402
+    EKFFormats,
+    EKFState,
+    FixedPointEKF,
+    FixedPointEKFDiagnostics,
+)
 from digital._fixed import (  # noqa: E402
     Fixed,
     abs_,
@@ -55,34 +62,27 @@ from digital._fixed import (  # noqa: E402
 from digital._functions import sin_cos, sqrt, wrap_angle  # noqa: E402
 from digital._ledger import overflow_tally  # noqa: E402
 from digital._odometry import (  # noqa: E402
-    THESIS_DT,
-    THESIS_MOTOR_MAP,
+    FixedPointDiagnostics,
     FixedPointOdometer,
     OdometerFormats,
     OdometerState,
-    OdometryRun,
-    motor_map,
-    odometry_closed_form,
-    position_snr,
     thesis_snr,
 )
 from digital._qformat import QFormat  # noqa: E402
 from digital._rounding import Overflow, Rounding  # noqa: E402
 
 __all__ = [
-    "THESIS_DT",
-    "THESIS_MOTOR_MAP",
     "THESIS_ODOMETRY_OPS",
     "CycleModel",
     "EKFFormats",
     "EKFState",
     "Fixed",
-    "FixedEKFResult",
+    "FixedPointDiagnostics",
     "FixedPointEKF",
+    "FixedPointEKFDiagnostics",
     "FixedPointOdometer",
     "OdometerFormats",
     "OdometerState",
-    "OdometryRun",
     "OpCount",
     "Overflow",
     "PowerModel",
@@ -104,12 +104,9 @@ __all__ = [
     "is_negative",
     "less",
     "less_equal",
-    "motor_map",
     "mul",
     "neg",
-    "odometry_closed_form",
     "overflow_tally",
-    "position_snr",
     "quantize",
     "select",
     "shift_left",

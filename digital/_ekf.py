@@ -52,6 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from digital import _ledger
+from digital._cost import cost_summary, count_ops
 from digital._fixed import (
     Fixed,
     add,
@@ -67,15 +68,12 @@ from digital._fixed import (
 from digital._functions import METHODS, sin_cos, sqrt, wrap_angle
 from digital._qformat import QFormat
 from digital._rounding import as_overflow, as_rounding
+from robot import AbstractRangeFilter, EKFResult, check_run
 
 WORD_BITS_RANGE = (8, 32)
 MIN_NOISE_LSB = 4.0  # the range noise must span this many LSB (resolves_noise)
 MAX_HALF_ANGLE = 1.0  # rad: |omega| T / 2 above it needs a longer series than is kept
 _P_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))  # the 6 unique entries of P
-
-
-def _is_traced(x):
-    return isinstance(x, jax.core.Tracer)
 
 
 def _pow2_at_least(x):
@@ -150,35 +148,21 @@ class EKFState(NamedTuple):
     p: Fixed
 
 
-class FixedEKFResult(NamedTuple):
-    """What :meth:`FixedPointEKF.run` returns: the shared ``EKFResult`` (decoded to float64)
-    and the twin's own diagnostics.
+class FixedPointEKFDiagnostics(NamedTuple):
+    """What the twin adds to the shared ``robot.EKFResult`` (its ``diagnostics``).
 
     ``overflows`` (K,) element overflows (saturations) in each command's prediction and
     update (the first also counts those of quantising the start); ``overflow_total``
     their sum; ``flagged`` (K+1,) whether the estimate or P holds a flagged word;
     ``nonpositive_diag`` how many stored P (prior or posterior) have a diagonal word <= 0;
-    ``not_pd`` how many decoded P have a smallest eigenvalue <= 0. The ``EKFResult`` fields
-    are readable on this result directly (``result.x`` is ``result.ekf.x``), so the shared
-    measures (``position_rmse``, ``nees``, ``nis``) take it as it is.
+    ``not_pd`` how many decoded P have a smallest eigenvalue <= 0.
     """
 
-    ekf: object
     overflows: jax.Array
     overflow_total: jax.Array
     flagged: jax.Array
     nonpositive_diag: jax.Array
     not_pd: jax.Array
-
-    x = property(lambda self: self.ekf.x)
-    p = property(lambda self: self.ekf.p)
-    innovation = property(lambda self: self.ekf.innovation)
-    innovation_var = property(lambda self: self.ekf.innovation_var)
-    updated = property(lambda self: self.ekf.updated)
-    skipped = property(lambda self: self.ekf.skipped)
-    near_beacon = property(lambda self: self.ekf.near_beacon)
-    min_eig = property(lambda self: self.ekf.min_eig)
-    max_asymmetry = property(lambda self: self.ekf.max_asymmetry)
 
 
 def _read_as(a, e):
@@ -198,14 +182,14 @@ def _check_word_bits(word_bits):
         raise ValueError(f"word_bits must be an int in [{lo}, {hi}] bits; got {word_bits!r}")
 
 
-class FixedPointEKF(eqx.Module):
+class FixedPointEKF(AbstractRangeFilter):
     """The discrete-time range EKF in fixed point, one prediction per command (module doc).
 
     Build it with :meth:`from_scenario`; run it with :meth:`run` (the shared interface).
     Costs: :meth:`step_ops` (one prediction), :meth:`update_ops` (one update), :meth:`cost`.
 
     Attributes (float64 leaves for reference; the MCU uses the quantised constants):
-        c: motor map C (2x2; m/s and rad/s per duty). dt: s per command (= T).
+        motor_map: C (2x2; m/s and rad/s per duty). dt: s per command (= T).
         sigma_motor: duty noise density (2,), duty/sqrt(Hz). sigma_range: m. beacon: (2,) m.
         lam, tau: the covariance units lambda (m) and tau (rad), powers of two.
         formats: :class:`EKFFormats`. min_range: m, no update this close to the beacon.
@@ -213,13 +197,13 @@ class FixedPointEKF(eqx.Module):
     Compile a run with ``eqx.filter_jit(lambda f, r: f.run(r))(filt, run)`` (a run is one
     ``lax.scan``; compiling it takes seconds), batch runs with ``jax.vmap``.
 
-    >>> from system._scenario import Scenario
+    >>> from robot import Scenario
     >>> filt = FixedPointEKF.from_scenario(Scenario(), word_bits=16)
     >>> str(filt.formats.pos), str(filt.formats.cov), filt.lam, filt.tau  # m, rad
     ('sQ3.13', 'sQ2.14', 0.0625, 0.5)
     """
 
-    c: jax.Array
+    motor_map: jax.Array
     dt: jax.Array
     sigma_motor: jax.Array
     sigma_range: jax.Array
@@ -371,7 +355,7 @@ class FixedPointEKF(eqx.Module):
             "min_range": k(min_range, f.rel),
         }
         return cls(
-            c=jnp.asarray(c),
+            motor_map=jnp.asarray(c),
             dt=jnp.asarray(dt),
             sigma_motor=jnp.asarray(sig_m),
             sigma_range=jnp.asarray(sig_r),
@@ -570,24 +554,16 @@ class FixedPointEKF(eqx.Module):
         return x, _unpack(state.p.value, self.lam, self.tau)
 
     def run(self, run, *, key=None):
-        """Filter a ``system.ScenarioRun``: a :class:`FixedEKFResult` (its ``ekf`` the
-        shared ``EKFResult``, decoded to float64). ``key`` is unused (the MCU is
-        deterministic) and accepted for the shared interface. jit and vmap over runs work
-        (``jax.vmap(filt.run)(runs)``)."""
-        from system._estimate import EKFResult
-
+        """Filter a ``robot.ScenarioRun``: the shared ``robot.EKFResult`` decoded to
+        float64, its ``diagnostics`` a :class:`FixedPointEKFDiagnostics`. ``key`` is unused
+        (the MCU is deterministic) and accepted for the shared interface. jit and vmap
+        over runs work (``jax.vmap(filt.run)(runs)``)."""
         del key
+        check_run(run)
         f = self.formats
         u = jnp.asarray(run.u, dtype=jnp.float64)
         z = jnp.asarray(run.z, dtype=jnp.float64)
         measured = jnp.asarray(run.measured, dtype=bool)
-        if u.ndim != 2 or u.shape[1] != 2 or z.shape != u.shape[:1] or measured.shape != z.shape:
-            raise ValueError(
-                f"run must hold u (K, 2), z (K,) and measured (K,); got {u.shape}, "
-                f"{z.shape}, {measured.shape}"
-            )
-        if not _is_traced(u) and np.any(np.abs(np.asarray(u)) > 1.0):
-            raise ValueError("run.u must be duty cycles in [-1, 1]")
         q = {"rounding": self.rounding, "overflow": self.overflow}
         with _ledger.overflow_tally() as start:
             u_fx = quantize(u, f.u, **q)
@@ -630,7 +606,8 @@ class FixedPointEKF(eqx.Module):
             out = st.x.overflowed | st.y.overflowed | st.theta.overflowed
             return out | jnp.any(st.p.overflowed, axis=-1)
 
-        ekf = EKFResult(
+        diag = jnp.concatenate([state0.p.raw[None], priors.p.raw, posts.p.raw])[:, [0, 3, 5]]
+        return EKFResult(
             x=jnp.concatenate([x0[None], xq]),
             p=jnp.concatenate([p0[None], pq]),
             innovation=jnp.where(did, nu, 0.0),
@@ -640,15 +617,13 @@ class FixedPointEKF(eqx.Module):
             near_beacon=jnp.sum(take & near, dtype=jnp.int64),
             min_eig=jnp.min(eigs),
             max_asymmetry=jnp.zeros(()),  # six stored entries: symmetric by construction
-        )
-        diag = jnp.concatenate([state0.p.raw[None], priors.p.raw, posts.p.raw])[:, [0, 3, 5]]
-        return FixedEKFResult(
-            ekf=ekf,
-            overflows=events,
-            overflow_total=jnp.sum(events),
-            flagged=jnp.concatenate([flagged(state0)[None], flagged(posts)]),
-            nonpositive_diag=jnp.sum(jnp.any(diag <= 0, axis=-1), dtype=jnp.int64),
-            not_pd=jnp.sum(eigs <= 0, dtype=jnp.int64),
+            diagnostics=FixedPointEKFDiagnostics(
+                overflows=events,
+                overflow_total=jnp.sum(events),
+                flagged=jnp.concatenate([flagged(state0)[None], flagged(posts)]),
+                nonpositive_diag=jnp.sum(jnp.any(diag <= 0, axis=-1), dtype=jnp.int64),
+                not_pd=jnp.sum(eigs <= 0, dtype=jnp.int64),
+            ),
         )
 
     # -- resolution ---------------------------------------------------------------------
@@ -681,16 +656,12 @@ class FixedPointEKF(eqx.Module):
     def step_ops(self):
         """The :class:`~digital.OpCount` of one prediction (``sin_cos`` internals included;
         ``by_kind(inline=True)`` counts it as one call)."""
-        from digital._cost import count_ops
-
         u = quantize(jnp.zeros(2), self.formats.u)
         return count_ops(self.predict, self._sample_state(), u)
 
     def update_ops(self):
         """The :class:`~digital.OpCount` of one update, both sides labelled ("update",
         "near"); ``.path("update")`` is the update proper."""
-        from digital._cost import count_ops
-
         z = quantize(0.5, self.formats.rel)
         return count_ops(lambda st, z: self.update(st, z)[:3], self._sample_state(), z)
 
@@ -699,8 +670,6 @@ class FixedPointEKF(eqx.Module):
         and per second of operation at one prediction per command (1 / dt per s) and one
         update per ``measure_every`` commands. A plain dict; energies in J, rates in 1/s.
         """
-        from digital._cost import cost_summary
-
         dt = float(self.dt)
         every = 1 if scenario is None else int(scenario.measure_every)
         if scenario is not None and not math.isclose(float(scenario.dt), dt):

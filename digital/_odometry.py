@@ -1,15 +1,7 @@
-"""Closed-form odometry (4.2): the float64 reference and its fixed-point twin.
+"""Closed-form odometry (4.2) as a microcontroller computes it: the fixed-point twin.
 
-For piecewise-constant body velocities (v, omega), held dt seconds each, the equations of
-motion (4.1) integrate exactly to (4.2):
-
-    x_{k+1} = x_k + v/omega (sin th_{k+1} - sin th_k)
-    y_{k+1} = y_k + v/omega (cos th_k - cos th_{k+1})                            (4.2)
-    th_{k+1} = th_k + omega dt
-
-The velocities come from duty cycles u = (u_L, u_R) in [-1, 1] through the calibrated motor
-map [v, omega]' = C [u_L, u_R]' (4.4). ``THESIS_MOTOR_MAP`` is illustrative (up to 0.1 m/s
-and 2 rad/s at full duty), not a calibration from the thesis.
+The float64 reference it is scored against is :func:`robot.odometry_closed_form`; both
+implement :class:`robot.AbstractOdometer`.
 """
 
 import math
@@ -21,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from digital import _ledger
+from digital._cost import count_ops
 from digital._fixed import (
     Fixed,
     abs_,
@@ -37,103 +30,8 @@ from digital._fixed import (
 from digital._functions import METHODS, sin_cos, wrap_angle
 from digital._qformat import QFormat
 from digital._rounding import as_overflow, as_rounding
-
-THESIS_MOTOR_MAP = ((0.05, 0.05), (-1.0, 1.0))  # illustrative C: m/s and rad/s per duty
-THESIS_DT = 0.5  # s a command is held (illustrative)
-
-
-def _is_traced(x):
-    return isinstance(x, jax.core.Tracer)
-
-
-def _check_commands(u, name="u"):
-    if _is_traced(u):
-        return
-    arr = np.asarray(u, dtype=float)
-    if arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"{name} must have shape (K, 2) (duty cycles u_L, u_R); got {arr.shape}")
-    if not np.all(np.isfinite(arr)) or np.any(np.abs(arr) > 1.0):
-        raise ValueError(f"{name} must be finite duty cycles in [-1, 1]; got values out of range")
-
-
-def _check_map(c, dt):
-    if not _is_traced(c):
-        arr = np.asarray(c, dtype=float)
-        if arr.shape != (2, 2) or not np.all(np.isfinite(arr)):
-            raise ValueError(f"c must be a finite 2x2 motor map (m/s, rad/s per duty); got {arr}")
-    if not _is_traced(dt):
-        v = np.asarray(dt, dtype=float)
-        if v.shape != () or not (np.isfinite(v) and v > 0):
-            raise ValueError(f"dt must be a finite scalar > 0 (s); got {v}")
-
-
-def motor_map(u, c=THESIS_MOTOR_MAP):
-    """Body velocities [v (m/s), omega (rad/s)] from duty cycles, (4.4): ``u @ C'``.
-
-    >>> from digital import motor_map
-    >>> motor_map([[1.0, 1.0], [-1.0, 1.0]]).tolist()
-    [[0.1, 0.0], [0.0, 2.0]]
-    """
-    return jnp.asarray(u, dtype=jnp.float64) @ jnp.asarray(c, dtype=jnp.float64).T
-
-
-def odometry_closed_form(u, c=THESIS_MOTOR_MAP, dt=THESIS_DT, pose0=(0.0, 0.0, 0.0)):
-    """The exact pose after each command, (K+1, 3) of (x m, y m, theta rad), float64.
-
-    (4.2) rewritten without the division by omega: sin th1 - sin th0 = 2 cos(m) sin(D/2)
-    with m = th0 + D/2, D = omega dt, so
-
-        x_{k+1} = x_k + v dt sinc(D/2) cos(m),   y_{k+1} = y_k + v dt sinc(D/2) sin(m),
-
-    which is the same function, smooth through omega = 0 (the straight line) and so
-    differentiable there; theta is not wrapped. Pure jnp: jit, vmap and grad apply.
-
-    >>> import math
-    >>> from digital import odometry_closed_form
-    >>> pose = odometry_closed_form([[1.0, 1.0]], dt=2.0)  # straight ahead, 0.1 m/s
-    >>> [round(float(p), 12) for p in pose[-1]]
-    [0.2, 0.0, 0.0]
-    >>> pose = odometry_closed_form([[-1.0, 1.0]] * 2, c=[[0, 0.5], [-1, 1]], dt=math.pi / 4)
-    >>> [round(float(p), 6) for p in pose[-1]]  # half a circle of radius 0.25 m
-    [0.0, 0.5, 3.141593]
-    """
-    _check_commands(u)
-    _check_map(c, dt)
-    return _closed_form(*(jnp.asarray(a, dtype=jnp.float64) for a in (u, c, dt, pose0)))
-
-
-@jax.jit  # one program, not a dozen eagerly dispatched (each compiled) operations
-def _closed_form(u, c, dt, pose0):
-    vw = motor_map(u, c)
-    v, w = vw[:, 0], vw[:, 1]
-    delta = w * dt
-    zero = jnp.zeros(1)
-    theta = pose0[2] + jnp.concatenate([zero, jnp.cumsum(delta)])
-    mid = theta[:-1] + delta / 2
-    chord = v * dt * jnp.sinc(delta / (2 * jnp.pi))  # jnp.sinc(x) = sin(pi x) / (pi x)
-    x = pose0[0] + jnp.concatenate([zero, jnp.cumsum(chord * jnp.cos(mid))])
-    y = pose0[1] + jnp.concatenate([zero, jnp.cumsum(chord * jnp.sin(mid))])
-    return jnp.stack([x, y, theta], axis=-1)
-
-
-@jax.jit
-def position_snr(trajectory, reference):
-    """SNR of a computed trajectory against a reference, full scale over RMS error.
-
-    Full scale is the reference's range of position, the larger of its x and y spans
-    (max - min, m): the span a position register has to cover. The error is the RMS over
-    steps and both coordinates of the position difference. Heading is left out.
-
-    >>> import numpy as np
-    >>> from digital import position_snr
-    >>> ref = np.array([[0.0, 0.0, 0.0], [1.0, 0.5, 0.0]])
-    >>> float(position_snr(ref + 0.01, ref))
-    100.0
-    """
-    t, r = jnp.asarray(trajectory), jnp.asarray(reference)
-    full_scale = jnp.maximum(jnp.ptp(r[..., 0], axis=-1), jnp.ptp(r[..., 1], axis=-1))
-    rms = jnp.sqrt(jnp.mean((t[..., :2] - r[..., :2]) ** 2, axis=(-2, -1)))
-    return full_scale / rms
+from robot import THESIS_DT, THESIS_MOTOR_MAP, OdometryResult
+from robot._validate import check_commands, check_dt, check_motor_map, check_pose, concrete
 
 
 def thesis_snr(bits):
@@ -180,18 +78,16 @@ class OdometerState(NamedTuple):
     turns: jax.Array
 
 
-class OdometryRun(NamedTuple):
-    """What :meth:`FixedPointOdometer.run` returns.
+class FixedPointDiagnostics(NamedTuple):
+    """What the twin adds to an :class:`robot.OdometryResult`.
 
-    ``trajectory`` (K+1, 3) float64 (x m, y m, unwrapped theta rad); ``overflows`` (K,)
-    element overflows in each step (int; the first also counts those of quantising u and
-    the start pose); ``overflowed`` (K+1,) whether a pose holds a flagged value; ``final``
-    the last :class:`OdometerState`.
+    ``overflows`` (K,) element overflows in each step (int; the first also counts those of
+    quantising u and the start pose); ``flagged`` (K+1,) whether a pose holds a flagged
+    value; ``final`` the last :class:`OdometerState`.
     """
 
-    trajectory: jax.Array
     overflows: jax.Array
-    overflowed: jax.Array
+    flagged: jax.Array
     final: OdometerState
 
 
@@ -217,8 +113,9 @@ class FixedPointOdometer(eqx.Module):
 
     Args:
         formats: the :class:`OdometerFormats` of every stored quantity.
-        c: motor map C (2x2; m/s and rad/s per unit duty), ``THESIS_MOTOR_MAP`` by default.
-        dt: how long each command is held, s.
+        motor_map: C (2x2; m/s and rad/s per unit duty), ``THESIS_MOTOR_MAP`` by default.
+        dt: how long each command is held, s: the firmware's constant, so :meth:`run`
+            takes only this dt (its words and branch threshold are sized for it).
         omega_min: rad/s; below it the straight branch runs. :meth:`thesis` puts it where
             the branches' errors meet: the series leaves out v dt D**4/120, the arc's
             r (sin - sin) carries |v/omega| LSB_trig = v dt LSB_trig / D, so
@@ -229,19 +126,21 @@ class FixedPointOdometer(eqx.Module):
 
     :meth:`thesis` sizes the formats for a word length from C, dt and the position range.
     Outputs are float64 poses. The
-    odometer is a pytree: compile with ``jax.jit(lambda odo, u: odo(u))`` (or
-    ``eqx.filter_jit``), batch command sequences with ``jax.vmap``.
+    odometer is a pytree (dt static): compile with
+    ``eqx.filter_jit(lambda odo, u: odo.run(u, odo.dt))``, batch command sequences with
+    ``jax.vmap``.
 
-    >>> from digital import FixedPointOdometer, odometry_closed_form
+    >>> import robot
+    >>> from digital import FixedPointOdometer
     >>> odo = FixedPointOdometer.thesis(16)
     >>> u = [[1.0, 0.5], [0.2, 0.9], [-0.3, 0.3]]
-    >>> err = odo(u) - odometry_closed_form(u)
+    >>> err = odo.run(u, 0.5).pose - robot.odometry_closed_form(u, dt=0.5)
     >>> bool(abs(err[:, :2]).max() < 1e-3)
     True
     """
 
-    c: jax.Array
-    dt: jax.Array
+    motor_map: jax.Array
+    dt: float = eqx.field(static=True)
     formats: OdometerFormats
     c_v: Fixed
     c_w: Fixed
@@ -254,7 +153,7 @@ class FixedPointOdometer(eqx.Module):
     def __init__(
         self,
         formats,
-        c=THESIS_MOTOR_MAP,
+        motor_map=THESIS_MOTOR_MAP,
         dt=THESIS_DT,
         *,
         omega_min,
@@ -264,7 +163,8 @@ class FixedPointOdometer(eqx.Module):
     ):
         if not isinstance(formats, OdometerFormats):
             raise ValueError("formats must be a digital.OdometerFormats")
-        _check_map(c, dt)
+        check_motor_map(motor_map)
+        check_dt(dt)
         if trig not in METHODS:
             raise ValueError(f"trig must be one of {', '.join(METHODS)}; got {trig!r}")
         if not (math.isfinite(omega_min) and omega_min >= 0):
@@ -272,11 +172,11 @@ class FixedPointOdometer(eqx.Module):
         f = formats
         if f.theta.max_value < math.pi:
             raise ValueError(f"formats.theta ({f.theta}) must hold +-pi (rad)")
-        self.c = jnp.asarray(c, dtype=jnp.float64)
-        self.dt = jnp.asarray(dt, dtype=jnp.float64)
+        self.motor_map = jnp.asarray(motor_map, dtype=jnp.float64)
+        self.dt = float(dt)
         self.formats = f
-        self.c_v = constant(np.asarray(c, dtype=float)[0], f.c_v)
-        self.c_w = constant(np.asarray(c, dtype=float)[1], f.c_w)
+        self.c_v = constant(np.asarray(motor_map, dtype=float)[0], f.c_v)
+        self.c_w = constant(np.asarray(motor_map, dtype=float)[1], f.c_w)
         self.dt_fx = constant(float(dt), f.dt)
         self.omega_min = constant(omega_min, f.omega)
         self.rounding = as_rounding(rounding)
@@ -288,7 +188,7 @@ class FixedPointOdometer(eqx.Module):
         cls,
         word=16,
         *,
-        c=THESIS_MOTOR_MAP,
+        motor_map=THESIS_MOTOR_MAP,
         dt=THESIS_DT,
         position_range=4.0,
         rounding="half_up",
@@ -307,12 +207,13 @@ class FixedPointOdometer(eqx.Module):
         >>> str(f.theta), str(f.pos), str(f.trig)
         ('sQ4.12', 'sQ4.12', 'sQ2.14')
         """
-        _check_map(c, dt)
+        check_motor_map(motor_map)
+        check_dt(dt)
         if not (isinstance(word, int) and 8 <= word <= 32):
             raise ValueError(f"word must be an int in [8, 32] bits; got {word!r}")
         if not (math.isfinite(position_range) and position_range > 0):
             raise ValueError(f"position_range must be finite and > 0 (m); got {position_range!r}")
-        cm = np.abs(np.asarray(c, dtype=float))
+        cm = np.abs(np.asarray(motor_map, dtype=float))
         v_max, w_max = float(cm[0].sum()), float(cm[1].sum())
         dt = float(dt)
         d_thr = _balance_threshold(word)
@@ -339,7 +240,7 @@ class FixedPointOdometer(eqx.Module):
         )
         return cls(
             formats,
-            c,
+            motor_map,
             dt,
             omega_min=omega_min,
             rounding=rounding,
@@ -361,10 +262,8 @@ class FixedPointOdometer(eqx.Module):
     def initial_state(self, pose0=(0.0, 0.0, 0.0)):
         """The state for a start pose (x m, y m, theta rad), theta reduced to [-pi, pi)."""
         f = self.formats
+        check_pose(pose0)
         pose0 = jnp.asarray(pose0, dtype=jnp.float64)
-        if not _is_traced(pose0):
-            if pose0.shape != (3,) or not bool(jnp.all(jnp.isfinite(pose0))):
-                raise ValueError(f"pose0 must be a finite (x, y, theta); got {pose0}")
         turns0 = jnp.round(pose0[2] / (2 * jnp.pi))
         theta0 = pose0[2] - 2 * jnp.pi * turns0
         q = {"rounding": self.rounding, "overflow": self.overflow}
@@ -423,9 +322,17 @@ class FixedPointOdometer(eqx.Module):
         theta = state.theta.value + state.turns.astype(jnp.float64) * two_pi
         return jnp.stack([state.x.value, state.y.value, theta], axis=-1)
 
-    def run(self, u, pose0=(0.0, 0.0, 0.0)):
-        """Run the twin on duty cycles ``u`` (K, 2) in [-1, 1]: an :class:`OdometryRun`."""
-        _check_commands(u)
+    def run(self, u, dt, *, pose0=(0.0, 0.0, 0.0), key=None):
+        """Run the twin on duty cycles ``u`` (K, 2) in [-1, 1], each held ``dt`` s.
+
+        ``dt`` must be the twin's own (its constants are compiled in: build another twin
+        for another period). ``key`` is unused (the MCU is deterministic). Returns a
+        :class:`robot.OdometryResult`: ``overflowed`` counts the run's element overflows,
+        ``diagnostics`` is a :class:`FixedPointDiagnostics`.
+        """
+        del key
+        check_commands(u)
+        self._check_period(dt)
         q = {"rounding": self.rounding, "overflow": self.overflow}
         with _ledger.overflow_tally() as start:
             u_fx = quantize(jnp.asarray(u, dtype=jnp.float64), self.formats.u, **q)
@@ -440,22 +347,35 @@ class FixedPointOdometer(eqx.Module):
         final, (poses, events, flagged) = jax.lax.scan(body, state0, u_fx)
         first = state0.x.overflowed | state0.y.overflowed | state0.theta.overflowed
         events = events.at[0].add(start.total())
-        return OdometryRun(
-            jnp.concatenate([self.pose(state0)[None], poses]),
-            events,
-            jnp.concatenate([first[None], flagged]),
-            final,
+        zero = jnp.zeros((), dtype=jnp.int64)
+        return OdometryResult(
+            pose=jnp.concatenate([self.pose(state0)[None], poses]),
+            saturated=zero,
+            railed=zero,
+            overrun=zero,
+            overflowed=jnp.sum(events),
+            diagnostics=FixedPointDiagnostics(
+                overflows=events, flagged=jnp.concatenate([first[None], flagged]), final=final
+            ),
         )
 
-    def __call__(self, u, pose0=(0.0, 0.0, 0.0)):
-        """The (K+1, 3) trajectory (x m, y m, theta rad) for duty cycles ``u`` (K, 2)."""
-        return self.run(u, pose0).trajectory
+    def _check_period(self, dt):
+        given, own = concrete(dt), self.dt
+        if given is None:
+            raise ValueError(
+                "dt must be a concrete number for the fixed-point twin (its words are sized "
+                "for one period); close over it instead of tracing it"
+            )
+        check_dt(given)
+        if not math.isclose(float(given), own, rel_tol=1e-12):
+            raise ValueError(
+                f"dt = {float(given):g} s, but this twin's constants are for dt = {own:g} s; "
+                f"build one with FixedPointOdometer.thesis(dt={float(given):g})"
+            )
 
     def step_ops(self):
         """The :class:`~digital.OpCount` of one step, both branches labelled ("arc",
         "straight"); ``.path("arc")`` is the case (4.2) describes."""
-        from digital._cost import count_ops
-
         state = self.initial_state()
         u = quantize(jnp.zeros(2), self.formats.u)
         return count_ops(self.step, state, u)

@@ -1,6 +1,8 @@
 """KEPLR-M systems composed from the analog blocks: the analog odometry computer, its
-calibration, and the hybrid EKF (float reference; analog and fixed-point variants share
-its interface).
+calibration, the analog covariance computer, and the range EKFs (float references and the
+mixed-signal filter). The odometers and filters implement :mod:`robot`'s interfaces
+(``AbstractOdometer``, ``AbstractRangeFilter``); the problem itself (kinematics, scenarios,
+metrics) is :mod:`robot`'s. Layering: ``analog``, ``robot`` <- ``digital`` <- ``system``.
 
 Importing it turns on float64 in JAX (through :mod:`analog`).
 """
@@ -17,16 +19,6 @@ from system._calibration import (
 )
 from system._covariance_computer import CovarianceComputer
 from system._ekf import DiscreteEKF, HybridEKF
-from system._estimate import EKFResult, chi2_interval, nees, nis, position_rmse
-from system._kinematics import (
-    THESIS_DT,
-    THESIS_MOTOR_MAP,
-    motor_map,
-    odometry_closed_form,
-    position_snr,
-    travelled_distance,
-    unicycle_rhs,
-)
 from system._montecarlo import (
     command_sequences,
     device_mesh,
@@ -39,50 +31,31 @@ from system._odometer import (
     INTEGRATION_NODES,
     NETLIST,
     AnalogOdometer,
+    NodeTrace,
     OdometerState,
-    OdometryResult,
 )
-from system._scenario import SENSOR_RESOLUTION_M, Scenario, ScenarioRun, beacon_range
-from system._scenario import simulate as simulate_scenario
 
 __all__ = [
     "DRIVE_SIGNALS",
     "INTEGRATION_NODES",
     "NETLIST",
-    "SENSOR_RESOLUTION_M",
-    "THESIS_DT",
-    "THESIS_MOTOR_MAP",
     "AnalogDiagnostics",
     "AnalogEKF",
     "AnalogOdometer",
     "CovarianceComputer",
     "DiscreteEKF",
-    "EKFResult",
     "HybridEKF",
+    "NodeTrace",
     "OdometerState",
-    "OdometryResult",
-    "Scenario",
-    "ScenarioRun",
-    "beacon_range",
     "calibrate_dies",
-    "chi2_interval",
     "command_sequences",
     "compensate_residual",
     "device_mesh",
     "draw_dies",
     "monte_carlo",
-    "motor_map",
-    "nees",
-    "nis",
-    "odometry_closed_form",
-    "position_rmse",
-    "position_snr",
     "scaled_area",
     "scaled_currents",
     "scaled_energy",
     "sharded_monte_carlo",
-    "simulate_scenario",
-    "travelled_distance",
     "trim_die",
-    "unicycle_rhs",
 ]

@@ -43,10 +43,10 @@ import analog
 import digital
 from analog._block import field_array
 from analog._checks import check_positive_finite, concrete
+from robot import AbstractRangeFilter, EKFResult, check_run, pack_covariance, unpack_covariance
 from system._calibration import trim_die
 from system._covariance_computer import CovarianceComputer
-from system._estimate import EKFResult
-from system._odometer import DRIVE_SIGNALS, AnalogOdometer, _check_commands, substep_windows
+from system._odometer import DRIVE_SIGNALS, AnalogOdometer, substep_windows
 
 ADC_FOM_J = 31e-12 / 2**8  # J per conversion step (Scott, Boser, Pister, JSSC 2003)
 CONVERSIONS_PER_UPDATE = 18  # read x, y, theta, 6 P entries; write the same nine
@@ -64,7 +64,8 @@ DEFAULT_P_THETA = 0.1
 
 
 class AnalogDiagnostics(NamedTuple):
-    """Out-of-range counts of a run (substeps, or updates for ``clipped``)."""
+    """What the analog filter adds to ``robot.EKFResult`` (its ``diagnostics``): the
+    out-of-range counts of a run (substeps, or updates for ``clipped``)."""
 
     saturated: jax.Array  # odometer substeps with a multiplier input out of range
     railed: jax.Array  # odometer substeps with x or y at a rail
@@ -74,7 +75,7 @@ class AnalogDiagnostics(NamedTuple):
     clipped: jax.Array  # conversions beyond their channel's range
 
 
-class AnalogEKF(eqx.Module):
+class AnalogEKF(AbstractRangeFilter):
     """The mixed-signal hybrid EKF; its parameters are its blocks' parameters.
 
     Attributes:
@@ -89,7 +90,7 @@ class AnalogEKF(eqx.Module):
         min_range: static; no update with the estimate closer than this to the beacon, m.
         digital_preset: static; a :func:`digital.energy_presets` name pricing the update.
 
-    >>> from system._scenario import Scenario
+    >>> from robot import Scenario
     >>> filt = AnalogEKF.from_scenario(Scenario())
     >>> int(filt.bias_currents().size), round(float(jnp.sum(filt.bias_currents())) * 1e6, 3)
     (53, 5.14)
@@ -148,7 +149,7 @@ class AnalogEKF(eqx.Module):
         for its motor noise.
 
         Args:
-            scenario: a :class:`system._scenario.Scenario`.
+            scenario: a :class:`robot.Scenario`.
             odometer: the odometer to use (default: ``AnalogOdometer.thesis`` for the
                 scenario's motor map with ``n_substeps``).
             p_pos, p_theta: full scales of the position (m^2) and heading (rad^2)
@@ -342,7 +343,7 @@ class AnalogEKF(eqx.Module):
         d = jnp.where(far, d, jnp.array([1.0, 0.0]))
         r = jnp.sqrt(jnp.sum(d**2))
         h = jnp.concatenate([d / r, jnp.zeros(1)])
-        p = unpack(p6)
+        p = unpack_covariance(p6)
         ph = p @ h
         s = jnp.where(far, h @ ph + self.range_variance, self.range_variance)
         finite = jnp.isfinite(z)
@@ -351,7 +352,7 @@ class AnalogEKF(eqx.Module):
         k = ph / s
         joseph = p - jnp.outer(k, ph) - jnp.outer(ph, k) + s * jnp.outer(k, k)
         x_new = jnp.where(ok, x + k * nu, x)
-        p_new = jnp.where(ok, pack(joseph), p6)
+        p_new = jnp.where(ok, pack_covariance(joseph), p6)
         return x_new, p_new, nu, s, ok, finite & ~far
 
     # -- simulation -----------------------------------------------------------------------
@@ -382,21 +383,18 @@ class AnalogEKF(eqx.Module):
         wrapped = (x0[2] + jnp.pi) % (2 * jnp.pi) - jnp.pi
         state = self.odometer.initial_state(x0.at[2].set(wrapped))
         state = state._replace(wraps=jnp.round((x0[2] - wrapped) / (2 * jnp.pi)))
-        v6 = self.covariance.voltages(pack(jnp.asarray(p0, dtype=float)))
-        p6 = pack(jnp.asarray(p0, dtype=float))
+        v6 = self.covariance.voltages(pack_covariance(jnp.asarray(p0, dtype=float)))
+        p6 = pack_covariance(jnp.asarray(p0, dtype=float))
         return self.write(state, v6, x0, p6, key=key, normal=normal)
 
     def run(self, run, *, key=None):
-        """Filter a :class:`system._scenario.ScenarioRun` -> :class:`EKFResult`.
+        """Filter a :class:`robot.ScenarioRun` -> :class:`robot.EKFResult`, its
+        ``diagnostics`` the run's :class:`AnalogDiagnostics`.
 
         ``key`` turns on the blocks' transient noise (shot noise on every node, kT/C at
         resets and at every DAC write); ``None`` for the noiseless circuit.
         """
-        return self.run_diagnosed(run, key=key)[0]
-
-    def run_diagnosed(self, run, *, key=None):
-        """:meth:`run` and the :class:`AnalogDiagnostics` of the run."""
-        _check_run(run, self.dt)
+        check_run(run)
         return _filter(self, run.x0, run.p0, run.u, run.z, run.measured, key)
 
 
@@ -447,9 +445,9 @@ def _filter(filt, x0, p0, u, z, measured, key):
     )
     xs = jnp.concatenate([o.pose(state0)[None], xs])
     p6s = jnp.concatenate([cov.entries(v60)[None], p6s])
-    ps = jax.vmap(unpack)(p6s)
+    ps = jax.vmap(unpack_covariance)(p6s)
     eigs = jnp.linalg.eigvalsh(
-        jax.lax.stop_gradient(jnp.concatenate([ps, jax.vmap(unpack)(priors)]))
+        jax.lax.stop_gradient(jnp.concatenate([ps, jax.vmap(unpack_covariance)(priors)]))
     )
     totals = jnp.sum(counts, axis=0)
     result = EKFResult(
@@ -462,39 +460,6 @@ def _filter(filt, x0, p0, u, z, measured, key):
         near_beacon=jnp.sum(near),
         min_eig=jnp.min(eigs),
         max_asymmetry=jnp.zeros(()),  # six entries: symmetric by construction
+        diagnostics=AnalogDiagnostics(*totals),
     )
-    return result, AnalogDiagnostics(*totals)
-
-
-def pack(p):
-    """The six unique entries (xx, xy, xt, yy, yt, tt) of a symmetric 3x3 P (the mean of
-    the two triangles)."""
-    s = 0.5 * (p + p.T)
-    return jnp.stack([s[0, 0], s[0, 1], s[0, 2], s[1, 1], s[1, 2], s[2, 2]])
-
-
-def unpack(p6):
-    """The symmetric 3x3 P of its six unique entries."""
-    xx, xy, xt, yy, yt, tt = p6
-    return jnp.stack([jnp.stack([xx, xy, xt]), jnp.stack([xy, yy, yt]), jnp.stack([xt, yt, tt])])
-
-
-def _check_run(run, dt):
-    """Shapes always; values (commands, finite x0, symmetric positive definite p0) when
-    concrete."""
-    u_shape = np.shape(run.u)
-    if len(u_shape) != 2 or u_shape[1] != 2:
-        raise ValueError(f"u must have shape (K, 2) (duty cycles); got {u_shape}")
-    n = u_shape[0]
-    for name, shape in (("z", (n,)), ("measured", (n,)), ("x0", (3,)), ("p0", (3, 3))):
-        if tuple(np.shape(getattr(run, name))) != shape:
-            raise ValueError(f"{name} must have shape {shape}; got {np.shape(getattr(run, name))}")
-    _check_commands(run.u, dt)
-    x0, p0 = concrete(run.x0), concrete(run.p0)
-    if x0 is not None and not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0 must be finite (m, m, rad); got {x0}")
-    if p0 is not None:
-        if not np.all(np.isfinite(p0)) or not np.allclose(p0, p0.T, rtol=1e-9, atol=0.0):
-            raise ValueError("p0 must be a finite symmetric 3x3 covariance")
-        if np.linalg.eigvalsh(p0).min() <= 0:
-            raise ValueError(f"p0 must be positive definite; eigenvalues {np.linalg.eigvalsh(p0)}")
+    return result

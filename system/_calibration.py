@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 
 from analog import fit, fitting_error, trim_multiplier, trim_tail_currents
-from digital import odometry_closed_form
+from robot import odometry_closed_form
 
 MULTIPLIERS = (("mult_x", "cosine"), ("mult_y", "sine"))  # (multiplier, its shaper input)
 
@@ -174,7 +174,7 @@ def calibrate_dies(dies, u, dt, *, steps=20, key=None):
     def die_loss(d, k):
         def seq(uu, j):
             kk = None if k is None else jax.random.fold_in(k, j)
-            return d.simulate(uu, dt, key=kk).pose
+            return d.run(uu, dt, key=kk).pose
 
         poses = jax.vmap(seq)(u, jnp.arange(u.shape[0]))
         return jnp.mean((poses[..., :2] - refs[..., :2]) ** 2) / jnp.mean(refs[..., :2] ** 2)

@@ -45,16 +45,19 @@ from analog._checks import (
     check_nonnegative,
     check_positive_finite,
     check_shape,
-    concrete,
 )
-from system._estimate import EKFResult
-from system._scenario import arc_step
+from robot import (
+    AbstractRangeFilter,
+    EKFResult,
+    arc_step,
+    check_run,
+    pack_covariance,
+    unpack_covariance,
+)
 
 # Below this |omega T / 2| the slope of sin(a)/a is taken from its Taylor series (the
 # direct form loses digits to cancellation; the series' truncation error is < 1e-15 here).
 _SERIES_BELOW = 0.1
-# p0 counts as symmetric when |P - P'| <= this times max |P| (float64 round-off headroom).
-_SYMMETRY_RTOL = 1e-9
 
 
 class RangeUpdate(NamedTuple):
@@ -67,17 +70,6 @@ class RangeUpdate(NamedTuple):
     updated: jax.Array  # bool
     near_beacon: jax.Array  # bool: finite z but the estimate within min_range of the beacon
     asymmetry: jax.Array  # max |P - P'| of the Joseph result before symmetrising
-
-
-def pack_covariance(p):
-    """The six unique entries (xx, xy, xt, yy, yt, tt) of a symmetric 3x3 P."""
-    return jnp.stack([p[0, 0], p[0, 1], p[0, 2], p[1, 1], p[1, 2], p[2, 2]])
-
-
-def unpack_covariance(p6):
-    """The symmetric 3x3 P of its six unique entries (xx, xy, xt, yy, yt, tt)."""
-    xx, xy, xt, yy, yt, tt = p6
-    return jnp.stack([jnp.stack([xx, xy, xt]), jnp.stack([xy, yy, yt]), jnp.stack([xt, yt, tt])])
 
 
 def covariance_rate(p6, theta, v, m):
@@ -113,7 +105,7 @@ def _sinc_slope(a):
 
 
 def arc_jacobians(pose, v, omega, dt):
-    """Closed-form Jacobians of :func:`system._scenario.arc_step` over ``dt`` s.
+    """Closed-form Jacobians of :func:`robot.arc_step` over ``dt`` s.
 
     Returns (F, G): F = d arc / d pose (3x3), G = d arc / d[v, omega] (3x2).
     """
@@ -146,7 +138,7 @@ def _symmetrise(p):
     return (p + p.T) / 2, jnp.max(jnp.abs(p - p.T))
 
 
-class _RangeEKF(eqx.Module):
+class _RangeEKF(AbstractRangeFilter):
     """Shared parameters, update and run of the two float filters (not public)."""
 
     motor_map: jax.Array = field_array()
@@ -249,7 +241,7 @@ class _RangeEKF(eqx.Module):
         )
 
     def run(self, run, *, key=None):
-        """Filter a :class:`system._scenario.ScenarioRun` -> :class:`EKFResult`.
+        """Filter a :class:`robot.ScenarioRun` -> :class:`robot.EKFResult`.
 
         A measured range that is NaN (or inf) is skipped and counted in ``skipped``; an
         estimate within ``min_range`` of the beacon is not updated and is counted in
@@ -258,7 +250,7 @@ class _RangeEKF(eqx.Module):
         under ``jit``/``vmap`` they are not, and the result's counts report what happened.
         """
         del key
-        _check_run(run)
+        check_run(run)
         return _filter(self, run.x0, run.p0, run.u, run.z, run.measured)
 
 
@@ -296,36 +288,6 @@ def _filter(filt, x0, p0, u, z, measured):
     )
 
 
-def _check_run(run):
-    """Shapes always; values (finite, p0 symmetric positive definite) when concrete."""
-    u_shape = np.shape(run.u)
-    if len(u_shape) != 2 or u_shape[1] != 2:
-        raise ValueError(f"u must have shape (K, 2) (duty); got {u_shape}")
-    n = u_shape[0]
-    check_shape("z", run.z, (n,))
-    check_shape("measured", run.measured, (n,))
-    check_shape("x0", run.x0, (3,))
-    check_shape("p0", run.p0, (3, 3))
-    check_finite("u", run.u, "duty")
-    check_finite("x0", run.x0, "(m, m, rad)")
-    p0 = concrete(run.p0)
-    if p0 is None:
-        return
-    check_finite("p0", p0, "(m, m, rad)^2")
-    asym = np.max(np.abs(p0 - p0.T))
-    if asym > _SYMMETRY_RTOL * np.max(np.abs(p0)):
-        raise ValueError(
-            f"p0 must be symmetric (|P - P'| <= {_SYMMETRY_RTOL:g} max|P|); "
-            f"got max |P - P'| = {asym:.3g}"
-        )
-    low = np.linalg.eigvalsh((p0 + p0.T) / 2)[0]
-    if not low > 0:
-        raise ValueError(
-            f"p0 must be positive definite (smallest eigenvalue > 0, (m, m, rad)^2); "
-            f"got smallest eigenvalue {low:.3g}"
-        )
-
-
 class HybridEKF(_RangeEKF):
     """Continuous-discrete EKF (7.4.1): exact arc for x, RK4 of (7.1) for P.
 
@@ -338,8 +300,8 @@ class HybridEKF(_RangeEKF):
         n_substeps: static; RK4 steps of the covariance per command (error ~ n^-4).
         min_range: static; no update closer than this to the beacon, m.
 
-    >>> import system._scenario as sc
-    >>> filt = HybridEKF.from_scenario(sc.Scenario())
+    >>> import robot
+    >>> filt = HybridEKF.from_scenario(robot.Scenario())
     >>> x, p = filt.propagate(jnp.zeros(3), jnp.eye(3) * 1e-4, jnp.array([1.0, 1.0]))
     >>> [round(float(v), 6) for v in x]  # straight at 0.1 m/s for 0.5 s
     [0.05, 0.0, 0.0]
@@ -392,8 +354,8 @@ class DiscreteEKF(_RangeEKF):
     P <- F P F' + G (Sigma_motor / T) G' (F, G closed-form Jacobians of the arc w.r.t. the
     pose and the duty), then P is symmetrised. Attributes as :class:`HybridEKF`.
 
-    >>> import system._scenario as sc
-    >>> filt = DiscreteEKF.from_scenario(sc.Scenario())
+    >>> import robot
+    >>> filt = DiscreteEKF.from_scenario(robot.Scenario())
     >>> x, p = filt.propagate(jnp.zeros(3), jnp.eye(3) * 1e-4, jnp.array([1.0, 1.0]))
     >>> round(float(p[0, 0]) * 1e4, 6)  # 1e-4 m^2 plus T^2 M_vv / T = 0.5 * 1.25e-5 m^2
     1.0625

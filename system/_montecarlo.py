@@ -32,7 +32,7 @@ def _poses(dies, u, dt, keys):
     (sequences, K, 2) under transient noise keyed ``fold_in(keys[i], j)``."""
 
     def die(o, k):
-        return jax.vmap(lambda uu, j: o.simulate(uu, dt, key=jax.random.fold_in(k, j)).pose)(
+        return jax.vmap(lambda uu, j: o.run(uu, dt, key=jax.random.fold_in(k, j)).pose)(
             u, jnp.arange(u.shape[0])
         )
 

@@ -22,7 +22,7 @@ correspondingly cheap.
 
 One reset per command is resolved: a second one needs the theta node to sweep its whole
 reset span (about one turn) within a single command, nearly a second of full-rate turning
-at the thesis scale (three seconds of a full spin). :meth:`AnalogOdometer.simulate` raises
+at the thesis scale (three seconds of a full spin). :meth:`AnalogOdometer.run` raises
 when it meets one with concrete values and counts it as ``overrun`` inside ``jit``;
 repeating each command m times with dt / m is the same drive and resolves it.
 """
@@ -48,7 +48,8 @@ from analog import (
     size_capacitance,
 )
 from analog._checks import check_finite, check_positive, concrete
-from system._kinematics import THESIS_MOTOR_MAP
+from robot import THESIS_MOTOR_MAP, AbstractOdometer, OdometryResult
+from robot._validate import check_commands, check_dt, check_pose
 
 # Signal flow of Fig. 5.3: (signal, block, inputs). Evaluated in this order.
 NETLIST = (
@@ -98,22 +99,18 @@ class CommandStep(NamedTuple):
     overrun: jax.Array  # True where the theta node needed a second reset
 
 
-class OdometryResult(NamedTuple):
-    """A simulated run. ``pose`` is (K+1, 3) in world units (x, y m; theta rad)."""
+class NodeTrace(NamedTuple):
+    """What the analog computer adds to an :class:`robot.OdometryResult`: its nodes."""
 
-    pose: jax.Array
     v_theta: jax.Array  # (K+1,) V at the command boundaries
     v_x: jax.Array
     v_y: jax.Array
     i_v: jax.Array  # (K,) A, the v-line drive current of each command
     i_omega: jax.Array
-    saturated: jax.Array  # substeps with a multiplier input out of its range
-    railed: jax.Array  # substeps with x or y at a rail
-    overrun: jax.Array  # commands whose theta node needed a second reset
-    trace: dict | None  # per-substep node voltages (``record=True``), V
+    substeps: dict | None  # per-substep node voltages (``record=True``), V
 
 
-class AnalogOdometer(eqx.Module):
+class AnalogOdometer(AbstractOdometer):
     """The composed computer; its blocks' parameters are its parameters (grad reaches all).
 
     Attributes:
@@ -420,7 +417,7 @@ class AnalogOdometer(eqx.Module):
             overrun=overrun,
         )
 
-    def simulate(self, u, dt, *, key=None, pose0=(0.0, 0.0, 0.0), record=False):
+    def run(self, u, dt, *, pose0=(0.0, 0.0, 0.0), key=None, record=False):
         """Run piecewise-constant duty cycles ``u`` (K, 2), each held ``dt`` world seconds.
 
         Args:
@@ -429,13 +426,17 @@ class AnalogOdometer(eqx.Module):
             key: turns transient noise on (shot noise on every node, kT/C at resets);
                 ``None`` for the noiseless circuit.
             pose0: initial world pose.
-            record: also return the node voltages at every substep in ``trace``.
+            record: also return the node voltages at every substep in
+                ``diagnostics.substeps``.
 
         Returns:
-            :class:`OdometryResult` (world pose at every command boundary, node voltages,
-            drive currents and the counts of out-of-range substeps).
+            :class:`robot.OdometryResult`: the world pose at every command boundary and
+            the counts of out-of-range substeps (``overflowed`` is 0: nothing is digital);
+            ``diagnostics`` is a :class:`NodeTrace` (node voltages, drive currents).
         """
-        _check_commands(u, dt)
+        check_commands(u)
+        check_dt(dt)
+        check_pose(pose0)
         u = jnp.asarray(u, dtype=float)
         n_commands = u.shape[0]
         h = jnp.asarray(dt, dtype=float) / self.theta.tau_scale / self.n_substeps
@@ -496,31 +497,16 @@ class AnalogOdometer(eqx.Module):
             )
         return OdometryResult(
             pose=pose,
-            v_theta=with_start(state0.theta.v, states.theta.v),
-            v_x=with_start(state0.v_x, states.v_x),
-            v_y=with_start(state0.v_y, states.v_y),
-            i_v=drives["i_v"],
-            i_omega=drives["i_omega"],
             saturated=jnp.sum(counts[:, 0]),
             railed=jnp.sum(counts[:, 1]),
             overrun=jnp.sum(counts[:, 2]),
-            trace=trace if record else None,
+            overflowed=jnp.zeros((), dtype=counts.dtype),
+            diagnostics=NodeTrace(
+                v_theta=with_start(state0.theta.v, states.theta.v),
+                v_x=with_start(state0.v_x, states.v_x),
+                v_y=with_start(state0.v_y, states.v_y),
+                i_v=drives["i_v"],
+                i_omega=drives["i_omega"],
+                substeps=trace if record else None,
+            ),
         )
-
-
-def _check_commands(u, dt):
-    """Concrete checks before any simulation (skipped for traced inputs)."""
-    u_c, dt_c = concrete(u), concrete(dt)
-    if u_c is not None:
-        if u_c.ndim != 2 or u_c.shape[1] != 2:
-            raise ValueError(f"u must have shape (K, 2) (duty cycles u_L, u_R); got {u_c.shape}")
-        if u_c.shape[0] < 1:
-            raise ValueError("u must hold at least one command")
-        if not np.all(np.isfinite(u_c)):
-            raise ValueError("u must be finite (got NaN or inf duty cycles)")
-        if np.any(np.abs(u_c) > 1.0):
-            raise ValueError(
-                f"u must be duty cycles in [-1, 1]; got max |u| = {np.abs(u_c).max():g}"
-            )
-    if dt_c is not None and (dt_c.shape != () or not np.isfinite(dt_c) or dt_c <= 0):
-        raise ValueError(f"dt must be a finite scalar > 0 (world s); got {dt_c}")

@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 
 from analog import fitting_error
-from system._analog_ekf import CONVERSIONS_PER_UPDATE, AnalogEKF, pack, unpack
+from robot import Scenario, arc_step, position_rmse, simulate_scenario
+from robot import pack_covariance as pack
+from robot import unpack_covariance as unpack
+from system._analog_ekf import CONVERSIONS_PER_UPDATE, AnalogEKF
 from system._ekf import HybridEKF
-from system._estimate import position_rmse
-from system._scenario import Scenario, arc_step, simulate
 from tests.conftest import assert_close, count_primitive
 
 SHORT = Scenario(n_commands=40)
@@ -25,7 +26,7 @@ def filt():
 @pytest.fixture(scope="module")
 def runs():
     keys = jax.random.split(jax.random.key(11), 4)
-    return jax.vmap(lambda k: simulate(SHORT, k))(keys)
+    return jax.vmap(lambda k: simulate_scenario(SHORT, k))(keys)
 
 
 def _one(runs, i):
@@ -165,7 +166,8 @@ def test_p_positive_definite_long_run():
     f = AnalogEKF.from_scenario(sc, n_substeps=8, p_pos=0.02, p_theta=0.4)
     half = jax.random.uniform(jax.random.key(9), (sc.n_commands // 2, 2), minval=-1, maxval=1)
     u = jnp.stack([half, -half], axis=1).reshape(-1, 2)
-    res, diag = f.run_diagnosed(simulate(sc, jax.random.key(5), u=u))
+    res = f.run(simulate_scenario(sc, jax.random.key(5), u=u))
+    diag = res.diagnostics
     assert int(diag.railed) == 0 and int(diag.clipped) == 0 and int(diag.cov_railed) == 0
     assert float(res.min_eig) > 0
 

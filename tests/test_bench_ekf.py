@@ -8,7 +8,8 @@ from conftest import assert_close
 
 from benches import ekf as bench
 from digital import FixedPointEKF
-from system import AnalogEKF, AnalogOdometer, Scenario
+from robot import Scenario
+from system import AnalogEKF, AnalogOdometer
 
 SCENARIO = Scenario(n_commands=10, measure_every=2)
 

@@ -10,7 +10,7 @@ from conftest import assert_close
 import digital
 from benches import energy_snr as bench
 from benches import odometry as odometry_bench
-from system import odometry_closed_form, position_snr
+from robot import odometry_closed_form, position_snr
 
 
 def test_floors_are_the_closed_forms():
@@ -49,7 +49,7 @@ def test_digital_odometry_matches_the_twin_run_directly(odo_config):
     odo = digital.FixedPointOdometer.thesis(
         16, dt=odo_config.dt, position_range=v_max * odo_config.n_commands * odo_config.dt
     )
-    run = jax.jit(lambda uu: odo.run(uu).trajectory)  # one sequence at a time, not vmapped
+    run = jax.jit(lambda uu: odo.run(uu, odo.dt).pose)  # one sequence at a time, not vmapped
     snr = [float(position_snr(run(uu), odometry_closed_form(uu, dt=odo_config.dt))) for uu in u]
     pooled = 1.0 / np.sqrt(np.mean(1.0 / np.asarray(snr) ** 2))
     assert_close(rows["16"]["snr"], pooled, rtol=1e-9)

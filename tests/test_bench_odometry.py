@@ -9,7 +9,8 @@ from conftest import assert_close
 
 import system
 from benches import odometry as bench
-from system import AnalogOdometer, odometry_closed_form, position_snr
+from robot import odometry_closed_form, position_snr
+from system import AnalogOdometer
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +28,7 @@ def test_energy_scale_scales_energy_and_keeps_the_computation(odometer):
     assert scaled.bias_currents().size == odometer.bias_currents().size
     u = jnp.array([[0.4, 0.9], [0.9, 0.2], [-0.3, 0.6]])
     # Currents and capacitors scaled together: the same trajectory without noise.
-    assert_close(scaled.simulate(u, 0.5).pose, odometer.simulate(u, 0.5).pose, atol=1e-12)
+    assert_close(scaled.run(u, 0.5).pose, odometer.run(u, 0.5).pose, atol=1e-12)
 
 
 def test_residual_compensation_makes_a_wrap_exactly_one_turn(odometer):
@@ -39,7 +40,7 @@ def test_residual_compensation_makes_a_wrap_exactly_one_turn(odometer):
     # Through a wrap the compensated computer loses no angle (dead time aside).
     u = jnp.array([[-1.0, 1.0]] * 8)  # 2 rad/s: one wrap after pi s
     no_dead = eqx.tree_at(lambda o: o.reset.spike_width_s, comp, 1e-15)
-    theta = no_dead.simulate(u, 0.5).pose[:, 2]
+    theta = no_dead.run(u, 0.5).pose[:, 2]
     assert_close(theta, odometry_closed_form(u)[:, 2], atol=1e-9)
 
 

@@ -111,7 +111,7 @@ def test_monte_carlo_is_each_die_run_alone(batch):
     keys, u, dies = batch
     poses = bench.monte_carlo(dies, u, DT, keys)
     assert poses.shape == (2, 1, 3, 3)
-    alone = eqx.filter_jit(lambda d, k: d.simulate(u[0], DT, key=jax.random.fold_in(k, 0)).pose)
+    alone = eqx.filter_jit(lambda d, k: d.run(u[0], DT, key=jax.random.fold_in(k, 0)).pose)
     for i in range(2):
         die = jax.tree.map(lambda x, i=i: x[i], dies)
         # Batched and single graphs compile to different kernels: rounding only (m, rad).

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import digital
+import robot
 from benches import digital as bench
 from benches._report import lookup, write_outputs
 
@@ -67,9 +68,9 @@ def test_snr_is_the_direct_one(output, config):
     odo = bench._odometer(config, 16)
     snr = [
         float(
-            digital.position_snr(
-                jax.jit(lambda o, u: o(u))(odo, u[i]),
-                digital.odometry_closed_form(u[i], dt=config.dt),
+            robot.position_snr(
+                jax.jit(lambda o, u: o.run(u, o.dt).pose)(odo, u[i]),
+                robot.odometry_closed_form(u[i], dt=config.dt),
             )
         )
         for i in range(config.trajectories)

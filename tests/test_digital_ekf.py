@@ -17,8 +17,7 @@ from conftest import assert_close
 
 import digital  # noqa: F401  (float64 on)
 from digital._ekf import FixedPointEKF
-from system._estimate import position_rmse
-from system._scenario import Scenario, circling_commands, simulate
+from robot import Scenario, circling_commands, position_rmse, simulate_scenario
 
 SCENARIO = Scenario()
 K = SCENARIO.n_commands
@@ -80,7 +79,9 @@ def reference_ekf(scenario, run, n=None, min_range=1e-3):
 
 
 def _runs(scenario, seed, n):
-    return jax.vmap(lambda k: simulate(scenario, k))(jax.random.split(jax.random.key(seed), n))
+    return jax.vmap(lambda k: simulate_scenario(scenario, k))(
+        jax.random.split(jax.random.key(seed), n)
+    )
 
 
 def _take(runs, i):
@@ -127,7 +128,7 @@ def _circling(seed, n, n_runs):
 
     def one(k):
         k_u, k_run = jax.random.split(k)
-        return simulate(sc, k_run, u=circling_commands(k_u, n))
+        return simulate_scenario(sc, k_run, u=circling_commands(k_u, n))
 
     return sc, jax.vmap(one)(keys)
 
@@ -171,7 +172,10 @@ def test_32_bits_agree_with_the_float_discrete_ekf(results, references, runs):
     assert_close(res.x[..., :2], xr[..., :2], rtol=0, atol=n * pos_lsb, what="position")
     assert_close(res.x[..., 2], xr[..., 2], rtol=0, atol=n * th_lsb, what="heading")
     assert_close((np.asarray(res.p) - pr) / p_lsb, 0.0, rtol=0, atol=2 * n, what="P in LSB")
-    assert int(jnp.sum(res.overflow_total)) == 0 and int(jnp.sum(res.not_pd)) == 0
+    assert (
+        int(jnp.sum(res.diagnostics.overflow_total)) == 0
+        and int(jnp.sum(res.diagnostics.not_pd)) == 0
+    )
     # the NaN ranges of run 1 were skipped and counted; so were run 3's on-beacon updates
     assert res.skipped.tolist() == [0, 3, 0, 0]
     assert not bool(res.updated[1, 50]) and bool(res.updated[1, 49])
@@ -214,8 +218,8 @@ def test_8_bits_reports_overflow_and_lost_definiteness(results, references):
     filt = FixedPointEKF.from_scenario(SCENARIO, 8)
     # the answer is poor, but it is flagged, not silently wrong: every run counts overflows
     # and covariances that lost definiteness, and every value stays a finite word
-    assert np.all(np.asarray(res.overflow_total) > 0)
-    assert np.all(np.asarray(res.not_pd) > 0)
+    assert np.all(np.asarray(res.diagnostics.overflow_total) > 0)
+    assert np.all(np.asarray(res.diagnostics.not_pd) > 0)
     assert np.all(np.isfinite(np.asarray(res.x)))
     pos = np.asarray(res.x[..., :2])
     assert filt.formats.pos.min_value <= pos.min() and pos.max() <= filt.formats.pos.max_value
@@ -223,7 +227,7 @@ def test_8_bits_reports_overflow_and_lost_definiteness(results, references):
     assert not filt.resolves_noise
     assert filt.resolution()["variance_lsb_p"] < 1.0
     # flags come early, not only once the run has gone wrong: within the first 30 commands
-    first_flag = np.argmax(np.cumsum(np.asarray(res.overflows), axis=1) > 0, axis=1)
+    first_flag = np.argmax(np.cumsum(np.asarray(res.diagnostics.overflows), axis=1) > 0, axis=1)
     assert np.all(first_flag < 30), first_flag
 
 
@@ -264,7 +268,7 @@ def _check_long_run(res, truth, x_float):
     assert np.array_equal(p, np.swapaxes(p, -1, -2)), "P is stored as six entries"
     assert np.all(np.asarray(res.max_asymmetry) == 0.0)
     eig = np.linalg.eigvalsh(p)[..., 0]  # (runs, K+1)
-    events = np.cumsum(np.asarray(res.overflows), axis=-1)
+    events = np.cumsum(np.asarray(res.diagnostics.overflows), axis=-1)
     clean = np.concatenate([np.ones_like(events[:, :1], bool), events == 0], axis=-1)
     print(f"{p.shape[-3] - 1} commands at 16 bits: min eigenvalue of P {eig.min():.3e}", end="")
     print(f" ({eig[clean].min():.3e} before any overflow), ", end="")
@@ -280,8 +284,11 @@ def _check_long_run(res, truth, x_float):
 def test_p_symmetric_and_positive_definite_over_a_long_run(long16):
     _, runs, res, _, _ = long16
     assert _check_long_run(res, runs.truth, _float_x(Scenario(n_commands=LONG), runs))
-    assert int(jnp.sum(res.overflow_total)) == 0
-    assert int(jnp.sum(res.not_pd)) == 0 and int(jnp.sum(res.nonpositive_diag)) == 0
+    assert int(jnp.sum(res.diagnostics.overflow_total)) == 0
+    assert (
+        int(jnp.sum(res.diagnostics.not_pd)) == 0
+        and int(jnp.sum(res.diagnostics.nonpositive_diag)) == 0
+    )
     assert float(jnp.min(res.min_eig)) > 0
 
 
@@ -391,7 +398,7 @@ def test_half_angle_beyond_the_series():
 def test_bad_runs(runs):
     filt = FixedPointEKF.from_scenario(SCENARIO, 16)
     run = _take(runs, 0)
-    with pytest.raises(ValueError, match="run must hold"):
+    with pytest.raises(ValueError, match=r"z must have shape"):
         filt.run(run._replace(z=run.z[:-1]))
     with pytest.raises(ValueError, match=r"duty cycles in \[-1, 1\]"):
         filt.run(run._replace(u=run.u * 2))

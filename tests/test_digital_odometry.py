@@ -11,10 +11,12 @@ import pytest
 from conftest import assert_close
 
 import digital
-from digital import FixedPointOdometer, odometry_closed_form
+import robot
+from digital import FixedPointOdometer
+from robot import odometry_closed_form
 
-C = np.array(digital.THESIS_MOTOR_MAP)
-DT = digital.THESIS_DT
+C = np.array(robot.THESIS_MOTOR_MAP)
+DT = robot.THESIS_DT
 K = 40
 
 
@@ -127,7 +129,7 @@ SEEDS = range(6, 14)  # eight command sequences: one SIMD register of int64 lane
 def twin_runs():
     """Each word length's twin on eight random command sequences, compiled once, batched."""
     u = np.stack([_commands(seed) for seed in SEEDS])
-    run = jax.jit(jax.vmap(lambda o, u: o.run(u), in_axes=(None, 0)))
+    run = jax.jit(jax.vmap(lambda o, u: o.run(u, o.dt), in_axes=(None, 0)))
     odos = {w: FixedPointOdometer.thesis(w, position_range=2.0) for w in TWIN_WORDS}
     ref = jax.vmap(lambda u: odometry_closed_form(u, C, DT))(u)
     return u, ref, odos, {w: run(odo, u) for w, odo in odos.items()}
@@ -140,14 +142,14 @@ def test_twin_tracks_the_reference_within_its_lsb(word, twin_runs):
     commands the worst error measured is 4-6 LSB of position; 12 LSB allowed."""
     _, ref, odos, runs = twin_runs
     r, f = runs[word], odos[word].formats
-    assert float(jnp.abs(r.trajectory[..., :2] - ref[..., :2]).max()) <= 12 * f.pos.lsb
-    assert float(jnp.abs(r.trajectory[..., 2] - ref[..., 2]).max()) <= K * f.theta.lsb
-    assert int(r.overflows.sum()) == 0 and not bool(r.overflowed.any())
+    assert float(jnp.abs(r.pose[..., :2] - ref[..., :2]).max()) <= 12 * f.pos.lsb
+    assert float(jnp.abs(r.pose[..., 2] - ref[..., 2]).max()) <= K * f.theta.lsb
+    assert int(r.diagnostics.overflows.sum()) == 0 and not bool(r.diagnostics.flagged.any())
 
 
 def test_snr_grows_with_word_length_below_the_thesis_bound(twin_runs):
     _, ref, _, runs = twin_runs
-    snr = {w: float(jnp.median(digital.position_snr(runs[w].trajectory, ref))) for w in runs}
+    snr = {w: float(jnp.median(robot.position_snr(runs[w].pose, ref))) for w in runs}
     for w, s in snr.items():
         assert s < digital.thesis_snr(w)  # 2**M is a best case: rounding accumulates
     assert snr[16] > 4 * snr[12] and snr[24] > 64 * snr[16]  # ~2**M growth (16x, 256x)
@@ -157,17 +159,17 @@ def test_batched_compiled_twin_matches_single_runs(twin_runs):
     """The eight sequences run as one batch (fused kernels over SIMD lanes of int64) give
     the words that each sequence gives compiled on its own, overflow counts included."""
     u, _, odos, runs = twin_runs
-    single = jax.jit(lambda o, u: o.run(u))
+    single = jax.jit(lambda o, u: o.run(u, o.dt))
     for i in range(len(u)):
         one = single(odos[16], u[i])
-        np.testing.assert_array_equal(one.trajectory, runs[16].trajectory[i])
-        np.testing.assert_array_equal(one.overflows, runs[16].overflows[i])
+        np.testing.assert_array_equal(one.pose, runs[16].pose[i])
+        np.testing.assert_array_equal(one.diagnostics.overflows, runs[16].diagnostics.overflows[i])
 
 
 def test_both_branches_agree_at_the_threshold():
     odo = FixedPointOdometer.thesis(24)
     w_min = float(odo.omega_min.value)
-    run = jax.jit(lambda o, u: o(u))
+    run = jax.jit(lambda o, u: o.run(u, o.dt).pose)
     errs = []
     for w in (0.97 * w_min, 1.03 * w_min, 0.0):
         u = np.tile([0.5 - w / 2, 0.5 + w / 2], (6, 1))  # omega = w, v = 0.05 m/s
@@ -181,9 +183,9 @@ def test_position_overflow_is_counted_and_saturates():
     u = np.tile([1.0, 1.0], (50, 1))  # 0.1 m/s for 25 s: 2.5 m straight ahead
     odo = FixedPointOdometer.thesis(16, position_range=1.0)
     assert str(odo.formats.pos) == "sQ2.14"  # holds [-2, 2)
-    sat = odo.run(u)
-    assert int(sat.overflows.sum()) > 0 and bool(sat.overflowed[-1])
-    assert float(sat.trajectory[-1, 0]) == 2.0 - 2.0**-14  # held at the top of the word
+    sat = odo.run(u, odo.dt)
+    assert int(sat.diagnostics.overflows.sum()) > 0 and bool(sat.diagnostics.flagged[-1])
+    assert float(sat.pose[-1, 0]) == 2.0 - 2.0**-14  # held at the top of the word
 
 
 def test_arc_step_counts():
@@ -204,9 +206,12 @@ def test_arc_step_counts():
     [
         (lambda: odometry_closed_form(np.zeros((3, 3))), r"u must have shape \(K, 2\)"),
         (lambda: odometry_closed_form(np.full((3, 2), 1.5)), r"duty cycles in \[-1, 1\]"),
-        (lambda: odometry_closed_form([[np.nan, 0.0]]), r"duty cycles in \[-1, 1\]"),
+        (lambda: odometry_closed_form([[np.nan, 0.0]]), "u must be finite"),
         (lambda: odometry_closed_form([[0.0, 0.0]], dt=0.0), r"dt must be a finite scalar > 0"),
-        (lambda: odometry_closed_form([[0.0, 0.0]], c=np.eye(3)), "c must be a finite 2x2"),
+        (
+            lambda: odometry_closed_form([[0.0, 0.0]], motor_map=np.eye(3)),
+            "motor_map must have shape",
+        ),
         (lambda: FixedPointOdometer.thesis(6), r"word must be an int in \[8, 32\]"),
         (lambda: FixedPointOdometer.thesis(16, trig="table"), "trig must be one of"),
         (lambda: FixedPointOdometer.thesis(16, position_range=-1.0), "position_range must be"),

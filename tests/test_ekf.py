@@ -11,16 +11,24 @@ import scipy.linalg
 from conftest import SEED, assert_close
 from filterpy.kalman import ExtendedKalmanFilter
 
+from robot import (
+    Scenario,
+    ScenarioRun,
+    arc_step,
+    chi2_interval,
+    nees,
+    nis,
+    pack_covariance,
+    position_rmse,
+    simulate_scenario,
+    unpack_covariance,
+)
 from system._ekf import (
     DiscreteEKF,
     HybridEKF,
     arc_jacobians,
     covariance_rate,
-    pack_covariance,
-    unpack_covariance,
 )
-from system._estimate import chi2_interval, nees, nis, position_rmse
-from system._scenario import Scenario, ScenarioRun, arc_step, simulate
 
 SHORT = Scenario(n_commands=40, measure_every=2)
 # Linear regime for the consistency check: heading known to 0.02 rad at the start and motor
@@ -32,7 +40,7 @@ LINEAR = Scenario(n_commands=100, p0_std=(0.01, 0.01, 0.02), sigma_motor=(0.02, 
 
 
 # One compile per scenario shape and filter configuration, shared by the tests.
-_simulate = jax.jit(simulate, static_argnums=0)
+_simulate = jax.jit(simulate_scenario, static_argnums=0)
 
 
 @eqx.filter_jit

@@ -8,8 +8,10 @@ import pytest
 from conftest import assert_close, count_primitive
 
 import analog
+import robot
 import system
-from system import AnalogOdometer, odometry_closed_form
+from robot import odometry_closed_form
+from system import AnalogOdometer
 from system._reference import simulate_scipy
 
 DT = 0.5  # world s per command
@@ -21,7 +23,7 @@ def odometer():
 
 
 def test_motor_map_is_the_one_it_was_built_for(odometer):
-    assert_close(odometer.motor_map(), system.THESIS_MOTOR_MAP, rtol=1e-12)
+    assert_close(odometer.motor_map(), robot.THESIS_MOTOR_MAP, rtol=1e-12)
     custom = AnalogOdometer.thesis(((0.03, 0.04), (-2.0, 1.5)))
     assert_close(custom.motor_map(), [[0.03, 0.04], [-2.0, 1.5]], rtol=1e-12)
 
@@ -71,10 +73,10 @@ def test_matches_scipy_on_the_same_circuit_equations(odometer):
     """Against adaptive RK45 with event location (rtol 1e-10) on the same blocks."""
     u = _commands_without_wraps()
     ref = simulate_scipy(odometer, u, DT)
-    assert_close(odometer.simulate(u, DT).pose, ref, atol=1e-9)
+    assert_close(odometer.run(u, DT).pose, ref, atol=1e-9)
     u = _commands_with_wraps()
     ref = simulate_scipy(odometer, u, DT)
-    run = odometer.simulate(u, DT)
+    run = odometer.run(u, DT)
     assert float(jnp.max(jnp.abs(run.pose[:, 2]))) > 2 * np.pi  # the run wraps
     # Resets: the fixed step straddles each event, a local O(h) error (1e-4 m at 16 steps).
     assert_close(run.pose, ref, atol=5e-4)
@@ -88,7 +90,7 @@ def test_convergence_order(odometer):
         fine = simulate_scipy(odometer, u, DT)
         return np.array(
             [
-                float(jnp.max(jnp.abs(odometer.replace_substeps(n).simulate(u, DT).pose - fine)))
+                float(jnp.max(jnp.abs(odometer.replace_substeps(n).run(u, DT).pose - fine)))
                 for n in ns
             ]
         )
@@ -112,22 +114,22 @@ def test_constant_commands_give_sinusoids_90_degrees_apart(odometer):
         lambda o: (o.reset.v_residual, o.reset.spike_width_s), odometer, (0.0, 1e-15)
     )
     for odo, n in ((odometer, 12), (ideal_reset, 24)):
-        run = odo.simulate(u[:n], 1.0, record=True)
+        run = odo.run(u[:n], 1.0, record=True)
         wt = 0.5 * np.arange(n + 1)
         x, y, theta = (np.asarray(run.pose[:, i]) for i in range(3))
         assert_close(np.polyfit(wt, theta, 1)[0], 1.0, rtol=1e-9)  # d theta / d(omega t)
         assert_close(x, r * np.sin(wt), atol=0.04 * r)
         assert_close(y, r * (1 - np.cos(wt)), atol=0.04 * r)
-    assert run.trace["v_theta"].shape == (24 * odometer.n_substeps + 1,)
-    assert float(jnp.max(run.trace["v_theta"])) <= 3.0 + 1e-9  # wrapped at 2 pi
+    assert run.diagnostics.substeps["v_theta"].shape == (24 * odometer.n_substeps + 1,)
+    assert float(jnp.max(run.diagnostics.substeps["v_theta"])) <= 3.0 + 1e-9  # wrapped at 2 pi
 
 
 def test_noise_is_keyed_and_reproducible(odometer, key):
     u = _commands_without_wraps()
-    a = odometer.simulate(u, DT, key=key).pose
-    b = odometer.simulate(u, DT, key=key).pose
-    c = odometer.simulate(u, DT, key=jax.random.fold_in(key, 1)).pose
-    clean = odometer.simulate(u, DT).pose
+    a = odometer.run(u, DT, key=key).pose
+    b = odometer.run(u, DT, key=key).pose
+    c = odometer.run(u, DT, key=jax.random.fold_in(key, 1)).pose
+    clean = odometer.run(u, DT).pose
     assert np.array_equal(np.asarray(a), np.asarray(b))
     assert not np.array_equal(np.asarray(a), np.asarray(c))
     # Shot and kT/C noise on 1-7 pF at 1-100 nA: well below a millimetre here; on theta
@@ -140,15 +142,15 @@ def test_vmap_over_dies_matches_one_by_one(odometer, key):
     u = _commands_without_wraps()
     keys = jax.random.split(key, 3)
     dies = jax.vmap(lambda k: odometer.mismatch(k))(keys)
-    batch = eqx.filter_jit(jax.vmap(lambda d: d.simulate(u, DT).pose))(dies)
-    one = odometer.mismatch(keys[1]).simulate(u, DT).pose
+    batch = eqx.filter_jit(jax.vmap(lambda d: d.run(u, DT).pose))(dies)
+    one = odometer.mismatch(keys[1]).run(u, DT).pose
     assert_close(batch[1], one, rtol=1e-10, atol=1e-14)
     assert not np.allclose(np.asarray(batch[0]), np.asarray(batch[2]))
 
 
 def test_noise_of_a_run_is_one_random_draw(odometer, key):
     u = _commands_without_wraps()
-    assert count_primitive(lambda k: odometer.simulate(u, DT, key=k).pose, key) == 1
+    assert count_primitive(lambda k: odometer.run(u, DT, key=k).pose, key) == 1
 
 
 def test_die_is_one_random_draw_over_every_block(odometer, key):
@@ -166,7 +168,7 @@ def test_gradient_matches_finite_differences(odometer):
     ref = odometry_closed_form(u)
 
     def loss(o):
-        return jnp.sum((o.simulate(u, DT).pose - ref) ** 2)
+        return jnp.sum((o.run(u, DT).pose - ref) ** 2)
 
     grads = eqx.filter_jit(jax.grad(loss))(odometer)
     value = eqx.filter_jit(loss)
@@ -196,7 +198,7 @@ def test_gradient_matches_finite_differences(odometer):
 )
 def test_bad_commands_raise_before_simulating(odometer, u, dt, message):
     with pytest.raises(ValueError, match=message):
-        odometer.simulate(u, dt)
+        odometer.run(u, dt)
 
 
 def test_operating_point_out_of_range_raises():
@@ -211,9 +213,9 @@ def test_operating_point_out_of_range_raises():
 
 def test_saturation_is_flagged_inside_jit(odometer):
     hot = eqx.tree_at(lambda o: o.mult_x.i_x, odometer, 60e-9)  # bypasses the check, as jit
-    run = eqx.filter_jit(lambda o: o.simulate(jnp.array([[1.0, 1.0]] * 3), DT))(hot)
+    run = eqx.filter_jit(lambda o: o.run(jnp.array([[1.0, 1.0]] * 3), DT))(hot)
     assert int(run.saturated) > 0
-    assert int(odometer.simulate(jnp.array([[1.0, 1.0]] * 3), DT).saturated) == 0
+    assert int(odometer.run(jnp.array([[1.0, 1.0]] * 3), DT).saturated) == 0
 
 
 def test_a_command_needing_two_resets_is_refused_or_flagged(odometer):
@@ -226,10 +228,10 @@ def test_a_command_needing_two_resets_is_refused_or_flagged(odometer):
     odometer = eqx.tree_at(lambda o: o.reset.v_residual, odometer, 0.0)
     pose0 = (0.0, 0.0, float(v_start))
     with pytest.raises(ValueError, match="second reset"):
-        odometer.simulate(spin, dt, pose0=pose0)
-    run = eqx.filter_jit(lambda o, u: o.simulate(u, dt, pose0=pose0))(odometer, spin)
+        odometer.run(spin, dt, pose0=pose0)
+    run = eqx.filter_jit(lambda o, u: o.run(u, dt, pose0=pose0))(odometer, spin)
     assert int(run.overrun) == 1
-    split = odometer.simulate(jnp.repeat(spin, 4, axis=0), dt / 4, pose0=pose0)
+    split = odometer.run(jnp.repeat(spin, 4, axis=0), dt / 4, pose0=pose0)
     assert int(split.overrun) == 0 and float(split.pose[-1, 2] - v_start) > 2 * np.pi
     # With no residual each wrap loses only the spike's dead time: 2 rad/s for 80 ns of
     # circuit time at tau_scale 1e5, i.e. 0.016 rad.

@@ -1,6 +1,6 @@
 """The EKF scenario (thesis 7.4): a robot, its motor noise, one beacon, range measurements.
 
-A :class:`Scenario` is data, so users write their own. :func:`simulate` draws a ground
+A :class:`Scenario` is data, so users write their own. :func:`simulate_scenario` draws a ground
 truth from a key: piecewise-constant duty cycles (each held ``dt`` s) pass through the
 motor map with white motor noise on the duty cycles, the pose is integrated exactly on a
 fine grid, and the TDOA sensor measures the range to the beacon with Gaussian noise of its
@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from digital import THESIS_DT, THESIS_MOTOR_MAP
+from robot._kinematics import THESIS_DT, THESIS_MOTOR_MAP, arc_step
 
 # TDOA range resolution (thesis Table 2.1 and ch. 2), m: the new sensor with the best
 # interpolation method, and the old sensor.
@@ -118,16 +118,6 @@ def beacon_range(pose, beacon):
     return jnp.sqrt(jnp.sum(d**2, axis=-1))
 
 
-def arc_step(pose, v, omega, dt):
-    """Exact unicycle step (4.2) in the sinc form, smooth through omega = 0."""
-    delta = omega * dt
-    mid = pose[2] + delta / 2
-    chord = v * dt * jnp.sinc(delta / (2 * jnp.pi))
-    return jnp.stack(
-        [pose[0] + chord * jnp.cos(mid), pose[1] + chord * jnp.sin(mid), pose[2] + delta]
-    )
-
-
 def random_commands(key, n_commands):
     """Duty cycles uniform in [-1, 1], (n_commands, 2)."""
     return jax.random.uniform(key, (n_commands, 2), minval=-1.0, maxval=1.0)
@@ -142,7 +132,7 @@ def circling_commands(key, n_commands):
     )
 
 
-def simulate(scenario, key, u=None):
+def simulate_scenario(scenario, key, u=None):
     """Draw a ground-truth run of ``scenario`` from ``key`` (jit/vmap over keys work).
 
     ``u`` (K, 2) overrides the random commands (K must equal ``n_commands``).
