@@ -9,7 +9,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 from analog._angle import AngleMap  # noqa: E402
-from analog._block import Block, total_bias_current  # noqa: E402
+from analog._block import Block, total_bias_current, validate  # noqa: E402
 from analog._constants import (  # noqa: E402
     BOLTZMANN,
     ELECTRON_CHARGE,
@@ -112,5 +112,6 @@ __all__ = [
     "trimmed_mismatch_errors",
     "tune_shaper",
     "tune_shaper_robust",
+    "validate",
     "white_noise",
 ]

@@ -10,6 +10,7 @@ import abc
 import dataclasses
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 
 from analog._normals import draw_normals
@@ -58,3 +59,24 @@ class Block(eqx.Module):
 def total_bias_current(*blocks):
     """Sum of every bias current of ``blocks`` in A."""
     return sum(jnp.sum(b.bias_currents()) for b in blocks)
+
+
+def validate(tree):
+    """Run every module's construction checks (``__check_init__``) over ``tree``, blocks
+    nested in composites included, and return ``tree``.
+
+    ``eqx.tree_at`` and the design transforms change leaves without constructing anew, so
+    they skip the checks; this is how such a path validates what it built (concrete values
+    only: traced values are skipped, as at construction).
+    """
+    modules = jax.tree.leaves(tree, is_leaf=lambda x: isinstance(x, eqx.Module))
+    for module in modules:
+        if not isinstance(module, eqx.Module):
+            continue
+        for cls in reversed(type(module).__mro__):
+            check = cls.__dict__.get("__check_init__")
+            if check is not None:
+                check(module)
+        for f in dataclasses.fields(module):
+            validate(getattr(module, f.name, None))
+    return tree

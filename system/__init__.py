@@ -17,6 +17,7 @@ from system._calibration import (
     scaled_energy,
     trim_die,
 )
+from system._composite import Composite
 from system._covariance_computer import CovarianceComputer
 from system._ekf import DiscreteEKF, HybridEKF
 from system._montecarlo import (
@@ -26,9 +27,8 @@ from system._montecarlo import (
     monte_carlo,
     sharded_monte_carlo,
 )
+from system._netlist import Bundle, Connection, Junction, Netlist, Node, Tap, tap
 from system._odometer import (
-    DRIVE_SIGNALS,
-    INTEGRATION_NODES,
     NETLIST,
     AnalogOdometer,
     NodeTrace,
@@ -36,17 +36,22 @@ from system._odometer import (
 )
 
 __all__ = [
-    "DRIVE_SIGNALS",
-    "INTEGRATION_NODES",
     "NETLIST",
     "AnalogDiagnostics",
     "AnalogEKF",
     "AnalogOdometer",
+    "Bundle",
+    "Composite",
+    "Connection",
     "CovarianceComputer",
     "DiscreteEKF",
     "HybridEKF",
+    "Junction",
+    "Netlist",
+    "Node",
     "NodeTrace",
     "OdometerState",
+    "Tap",
     "calibrate_dies",
     "command_sequences",
     "compensate_residual",
@@ -57,5 +62,6 @@ __all__ = [
     "scaled_currents",
     "scaled_energy",
     "sharded_monte_carlo",
+    "tap",
     "trim_die",
 ]

@@ -46,7 +46,7 @@ from analog._checks import check_positive_finite, concrete
 from robot import AbstractRangeFilter, EKFResult, check_run, pack_covariance, unpack_covariance
 from system._calibration import trim_die
 from system._covariance_computer import CovarianceComputer
-from system._odometer import DRIVE_SIGNALS, AnalogOdometer, substep_windows
+from system._odometer import AnalogOdometer, substep_windows
 
 ADC_FOM_J = 31e-12 / 2**8  # J per conversion step (Scott, Boser, Pister, JSSC 2003)
 CONVERSIONS_PER_UPDATE = 18  # read x, y, theta, 6 P entries; write the same nine
@@ -406,8 +406,7 @@ def _filter(filt, x0, p0, u, z, measured, key):
     z_in = jnp.asarray(z, dtype=float)
     z = jnp.where(measured, z_in, jnp.nan)
     h = filt.operation_time() / o.n_substeps
-    drives = o.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
-    drives = {s: drives[s] for s in DRIVE_SIGNALS}
+    drives = o.drive(u)
     # The run's noise in one draw (one compiled hash, not one per call site): the initial
     # write's, then each command's row dealt to the odometer, the P nodes' substeps and the
     # DAC write.

@@ -1,9 +1,10 @@
 """The analog odometry computer: the thesis blocks wired as Fig. 5.3 (5.3.2, 6.5-6.6).
 
 It solves the unicycle equations (4.1) in continuous time, tau_scale faster than the
-world. The wiring is declared once, in :data:`NETLIST` (which block computes which signal
-from which) and :data:`INTEGRATION_NODES` (which capacitor integrates which current); the
-simulator walks those tables, so the computer is visibly its blocks, not a re-derivation.
+world. The wiring is data, :data:`NETLIST` (a :class:`system.Netlist`: which block
+computes which signal from which, which capacitor integrates which current), held by each
+computer as its ``netlist`` field; the simulator's stages are derived from it, so the
+computer is visibly its blocks and a rewiring is a change of that table.
 
 Time stepping (circuit time, commands piecewise constant): each command interval is cut
 into ``n_substeps`` steps of h. Commands are simulated in blocks of up to
@@ -27,6 +28,7 @@ when it meets one with concrete values and counts it as ``overrun`` inside ``jit
 repeating each command m times with dt / m is the same drive and resolves it.
 """
 
+import functools
 from typing import NamedTuple
 
 import equinox as eqx
@@ -50,25 +52,28 @@ from analog import (
 from analog._checks import check_finite, check_positive, concrete
 from robot import THESIS_MOTOR_MAP, AbstractOdometer, OdometryResult
 from robot._validate import check_commands, check_dt, check_pose
+from system._composite import Composite
+from system._netlist import Connection, Netlist, Node
 
-# Signal flow of Fig. 5.3: (signal, block, inputs). Evaluated in this order.
-NETLIST = (
-    ("i_left", "converter_left", ("u_left",)),
-    ("i_right", "converter_right", ("u_right",)),
-    ("i_v", "motor_map_v", ("i_left", "i_right")),  # 2 scaling elements + summing node
-    ("i_omega", "motor_map_omega", ("i_left", "i_right")),  # 2 scaling elements + node
-    ("i_sin", "sine", ("v_theta",)),
-    ("i_cos", "cosine", ("v_theta",)),
-    ("i_xdot", "mult_x", ("i_cos", "i_v")),  # v cos(theta)
-    ("i_ydot", "mult_y", ("i_sin", "i_v")),  # v sin(theta)
+# Signal flow of Fig. 5.3, evaluated in this order, and the three capacitor nodes.
+NETLIST = Netlist(
+    inputs=("u_left", "u_right"),
+    entries=(
+        Connection("i_left", "converter_left", ("u_left",)),
+        Connection("i_right", "converter_right", ("u_right",)),
+        Connection("i_v", "motor_map_v", ("i_left", "i_right")),  # 2 mirrors + summing node
+        Connection("i_omega", "motor_map_omega", ("i_left", "i_right")),
+        Connection("i_sin", "sine", ("v_theta",)),
+        Connection("i_cos", "cosine", ("v_theta",)),
+        Connection("i_xdot", "mult_x", ("i_cos", "i_v")),  # v cos(theta)
+        Connection("i_ydot", "mult_y", ("i_sin", "i_v")),  # v sin(theta)
+    ),
+    nodes=(
+        Node("v_theta", "theta", "i_omega", reset="reset"),
+        Node("v_x", "x", "i_xdot"),
+        Node("v_y", "y", "i_ydot"),
+    ),
 )
-# Capacitor nodes: (node voltage, integrator block, input current, reset block or None).
-INTEGRATION_NODES = (
-    ("v_theta", "theta", "i_omega", "reset"),
-    ("v_x", "x", "i_xdot", None),
-    ("v_y", "y", "i_ydot", None),
-)
-DRIVE_SIGNALS = ("i_left", "i_right", "i_v", "i_omega")  # constant over a command
 BLOCK_COMMANDS = 64  # commands simulated together, vectorised (memory grows with it)
 
 
@@ -110,7 +115,7 @@ class NodeTrace(NamedTuple):
     substeps: dict | None  # per-substep node voltages (``record=True``), V
 
 
-class AnalogOdometer(AbstractOdometer):
+class AnalogOdometer(Composite, AbstractOdometer):
     """The composed computer; its blocks' parameters are its parameters (grad reaches all).
 
     Attributes:
@@ -123,6 +128,12 @@ class AnalogOdometer(AbstractOdometer):
         volts_per_m: position scale of the x and y nodes, V/m.
         v_x0, v_y0: x and y node voltages at position 0, V.
         n_substeps: static; steps per command interval.
+        netlist: static; the wiring (:data:`NETLIST`). The simulator stages it: signals
+            that depend only on the duty cycles are constant over a command (the drive);
+            one node with a reset integrates a drive current (the heading, advanced
+            exactly); every other node integrates a current of the heading's voltage and
+            feeds nothing back (x and y, advanced by quadrature). Its nodes are named
+            ``v_theta``, ``v_x``, ``v_y`` (the pose readout).
     """
 
     converter_left: ModeConverter
@@ -141,15 +152,19 @@ class AnalogOdometer(AbstractOdometer):
     v_x0: jax.Array = analog._block.field_array(default=2.5)
     v_y0: jax.Array = analog._block.field_array(default=2.5)
     n_substeps: int = eqx.field(static=True, default=16)
+    netlist: Netlist = eqx.field(static=True, default=NETLIST)
 
     def __check_init__(self):
         check_positive("volts_per_m", self.volts_per_m, "V/m")
         check_finite("v_x0", self.v_x0, "V")
         check_finite("v_y0", self.v_y0, "V")
+        if isinstance(self.n_substeps, bool) or not isinstance(self.n_substeps, int | np.integer):
+            raise ValueError(f"n_substeps must be an integer >= 1; got {self.n_substeps!r}")
         if self.n_substeps < 1:
             raise ValueError(f"n_substeps must be >= 1; got {self.n_substeps}")
+        _stages(self.netlist)  # raises if the wiring cannot be simulated in stages
         # Operating point: the currents feeding each multiplier must stay inside its range.
-        for mult, shaper in ((self.mult_x, self.cosine), (self.mult_y, self.sine)):
+        for mult, shaper in self._multiplier_feeds():
             peak = concrete(jnp.max(jnp.abs(shaper(jnp.linspace(0.9, 3.1, 221)))))
             i_x = concrete(mult.i_x)
             if peak is not None and i_x is not None and np.any(peak >= 0.95 * i_x):
@@ -221,24 +236,27 @@ class AnalogOdometer(AbstractOdometer):
 
     def replace_substeps(self, n_substeps):
         """The same circuit simulated with ``n_substeps`` steps per command."""
-        return self._replace(n_substeps=n_substeps)
-
-    def replace_block(self, name, block):
-        """A copy with one block swapped, validated like a new computer."""
-        return self._replace(**{name: block})
-
-    def _replace(self, **changes):
-        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
-        return type(self)(**{**fields, **changes})
+        return self.replace(n_substeps=n_substeps)
 
     # -- what the wiring implies ----------------------------------------------------------
 
+    def _block_names(self):
+        return self.netlist.blocks  # every block the netlist names, once, sorted
+
     @property
-    def blocks(self):
-        """Block name -> block, every block of the netlist once."""
-        names = {b for _, b, _ in NETLIST} | {n[1] for n in INTEGRATION_NODES}
-        names |= {n[3] for n in INTEGRATION_NODES if n[3] is not None}
-        return {name: getattr(self, name) for name in sorted(names)}
+    def drive_signals(self):
+        """The signals that depend only on the duty cycles: constant over a command."""
+        return _stages(self.netlist).drive
+
+    def _multiplier_feeds(self):
+        """(multiplier, the shaper driving its first input) for each multiplier."""
+        pairs = []
+        for e in self.netlist.entries:
+            block = getattr(self, e.block)
+            if isinstance(block, GilbertMultiplier):
+                shaper = getattr(self, self.netlist.connection(e.sources[0]).block)
+                pairs.append((block, shaper))
+        return pairs
 
     def motor_map(self):
         """The 2x2 C (m/s and rad/s per unit duty) that the nominal scales implement."""
@@ -268,43 +286,22 @@ class AnalogOdometer(AbstractOdometer):
         i_fs = jnp.stack([self.converter_left.i_full_scale, self.converter_right.i_full_scale])
         return jnp.sum(jnp.abs(self.motor_map_v.ratio) * i_fs)
 
-    def bias_currents(self):
-        """Every bias current of every block, A (thesis Table 5.1 counts 14)."""
-        return jnp.concatenate([b.bias_currents() for b in self.blocks.values()])
-
-    def bias_current_table(self):
-        """Block name -> number of bias currents it draws."""
-        return {n: int(b.bias_currents().size) for n, b in self.blocks.items()}
-
     def energy_per_computation(self, v_dd, operation_time_s):
         """E = V_DD (sum of bias currents) t_op, J (thesis 5.4.1: 100 nA, 5 V, 14 currents,
         10 us - 1 ms -> 70 pJ - 7 nJ)."""
         return v_dd * jnp.sum(self.bias_currents()) * operation_time_s
 
-    def mismatch(self, key, process=None):
-        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
-        return analog.mismatch(key, self, process)
-
-    def mismatch_from(self, normals, process):
-        """A die: every block's mismatch (Pelgrom) in netlist order, the wiring unchanged."""
-        names = list(self.blocks)
-        return eqx.tree_at(
-            lambda o: [getattr(o, n) for n in names],
-            self,
-            [getattr(self, n).mismatch_from(normals, process) for n in names],
-        )
-
     # -- simulation -----------------------------------------------------------------------
 
-    def evaluate(self, signals):
-        """Walk :data:`NETLIST`: every block computes its signal from its inputs."""
-        signals = dict(signals)
-        for out, block, inputs in NETLIST:
-            if out in signals:
-                continue
-            if all(i in signals for i in inputs):
-                signals[out] = getattr(self, block)(*(signals[i] for i in inputs))
-        return signals
+    def evaluate(self, signals, *, only=None):
+        """Walk the netlist: every block computes its signal from its inputs (``only``:
+        just those signals). A needed input that is missing is an error."""
+        return self.netlist.evaluate(self, signals, only=only)
+
+    def drive(self, u):
+        """The drive currents of duty cycles ``u`` (..., 2): {signal: (...,) A}."""
+        sig = self.evaluate({"u_left": u[..., 0], "u_right": u[..., 1]}, only=self.drive_signals)
+        return {s: sig[s] for s in self.drive_signals}
 
     def initial_state(self, pose0=(0.0, 0.0, 0.0)):
         pose0 = jnp.asarray(pose0, dtype=float)
@@ -331,7 +328,7 @@ class AnalogOdometer(AbstractOdometer):
     def noise_per_command(self):
         """Standard normals one noisy command takes: theta's shot and kT/C, then one per
         substep of x and of y."""
-        return 2 + (len(INTEGRATION_NODES) - 1) * self.n_substeps
+        return 2 + len(_stages(self.netlist).quadrature) * self.n_substeps
 
     def _command(self, state, drive, h, noise):
         """One command interval: :meth:`_commands` for a single command (no leading axis)."""
@@ -344,7 +341,8 @@ class AnalogOdometer(AbstractOdometer):
 
         Args:
             state: :class:`OdometerState` at the start of the first command.
-            drives: the :data:`DRIVE_SIGNALS` currents of each command, (K,) each, A.
+            drives: the drive currents of each command (:attr:`drive_signals`), (K,) each,
+                A.
             h: substep, circuit s.
             noise: (K, :attr:`noise_per_command`) standard normals, or ``None`` for the
                 noiseless circuit.
@@ -354,11 +352,11 @@ class AnalogOdometer(AbstractOdometer):
             command, V_theta and every netlist current at its 2 n + 1 half-step points, and
             its out-of-range counts.
         """
-        nodes = {n[0]: n for n in INTEGRATION_NODES}
-        _, th_int, th_in, th_reset = nodes["v_theta"]
-        reset, integ = getattr(self, th_reset), getattr(self, th_int)
+        stages = _stages(self.netlist)
+        heading, xy_nodes = stages.heading, stages.quadrature
+        th_in = heading.current
+        reset, integ = getattr(self, heading.reset), getattr(self, heading.integrator)
         n = self.n_substeps
-        xy_nodes = INTEGRATION_NODES[1:]
         # Each command's standard normals dealt to the nodes: theta's shot and kT/C, then
         # every substep of x and of y (the caller draws them in one call: one compiled
         # hash, not one per call site).
@@ -384,27 +382,23 @@ class AnalogOdometer(AbstractOdometer):
         v_th = jnp.concatenate([starts.v[:, None], path], axis=1)
 
         # Then the netlist once for every half-step point of every command, vectorised.
-        sig = self.evaluate({**{s: d[:, None] for s, d in drives.items()}, "v_theta": v_th})
-        out_of_range = jnp.zeros(v_th.shape, bool)
-        for mult_name, shaper_sig in (("mult_x", "i_cos"), ("mult_y", "i_sin")):
-            mult = getattr(self, mult_name)
-            out_of_range = out_of_range | mult.saturated(sig[shaper_sig], sig["i_v"])
+        given = {s: d[:, None] for s, d in drives.items()}
+        sig = self.evaluate({**given, heading.voltage: v_th})
+        out_of_range = self.netlist.saturated(self, sig) & jnp.ones(v_th.shape, bool)
         saturated = jnp.sum(jnp.any(substep_windows(out_of_range), axis=-1), axis=-1)
 
         # Last, x and y: each substep advanced exactly for the Simpson mean of its current.
         simpson = jnp.array([1.0, 4.0, 1.0]) / 6.0
-        means = [
-            (substep_windows(sig[current]) @ simpson).reshape(-1) for _, _, current, _ in xy_nodes
-        ]
+        means = [(substep_windows(sig[nd.current]) @ simpson).reshape(-1) for nd in xy_nodes]
         paths = [
-            getattr(self, block).steps(getattr(state, node), i, h, normals=z)
-            for (node, block, _, _), i, z in zip(xy_nodes, means, z_xy, strict=True)
+            getattr(self, nd.integrator).steps(getattr(state, nd.voltage), i, h, normals=z)
+            for nd, i, z in zip(xy_nodes, means, z_xy, strict=True)
         ]
         railed = jnp.any(jnp.stack([p.railed for p in paths]), axis=0)
         xy_path = tuple(p.v.reshape(-1, n) for p in paths)
         new = OdometerState(
             theta=ends,
-            **{node: p[:, -1] for (node, *_), p in zip(xy_nodes, xy_path, strict=True)},
+            **{nd.voltage: p[:, -1] for nd, p in zip(xy_nodes, xy_path, strict=True)},
             wraps=state.wraps + jnp.cumsum(wraps),
         )
         return CommandStep(
@@ -440,8 +434,7 @@ class AnalogOdometer(AbstractOdometer):
         u = jnp.asarray(u, dtype=float)
         n_commands = u.shape[0]
         h = jnp.asarray(dt, dtype=float) / self.theta.tau_scale / self.n_substeps
-        drives = self.evaluate({"u_left": u[:, 0], "u_right": u[:, 1]})
-        drives = {s: drives[s] for s in DRIVE_SIGNALS}
+        drives = self.drive(u)
         state0 = self.initial_state(pose0)
         noise = None
         if key is not None:  # the whole run's noise in one draw
@@ -510,3 +503,39 @@ class AnalogOdometer(AbstractOdometer):
                 substeps=trace if record else None,
             ),
         )
+
+
+class Stages(NamedTuple):
+    """How the simulator runs a netlist (see :class:`AnalogOdometer`)."""
+
+    drive: tuple  # signals that depend on the duty cycles only
+    heading: Node  # the node with a reset, integrating a drive current
+    quadrature: tuple  # the other nodes, in netlist order
+
+
+@functools.cache
+def _stages(netlist):
+    """The netlist's stages, or a ``ValueError`` saying why it has none."""
+    drive = netlist.signals_from(netlist.inputs)
+    exact = [n for n in netlist.nodes if n.current in drive]
+    if len(exact) != 1 or exact[0].reset is None:
+        raise ValueError(
+            "the odometer's netlist needs exactly one node with a reset integrating a drive "
+            f"current (the heading); got {[n.voltage for n in exact]}"
+        )
+    heading = exact[0]
+    quadrature = tuple(n for n in netlist.nodes if n is not heading)
+    fed_back = {n.voltage for n in quadrature}
+    for e in netlist.entries:
+        if fed_back & (netlist.depends_on(e.out) | set(e.sources)):
+            raise ValueError(
+                f"{e.out!r} depends on a position node {sorted(fed_back)}: the simulator "
+                "advances x and y last and lets nothing depend on them"
+            )
+    for n in quadrature:
+        if n.reset is not None:
+            raise ValueError(f"node {n.voltage!r}: only the heading node may have a reset")
+    names = {n.voltage for n in netlist.nodes}
+    if names != {"v_theta", "v_x", "v_y"}:
+        raise ValueError(f"the pose readout needs nodes v_theta, v_x, v_y; got {sorted(names)}")
+    return Stages(drive=drive, heading=heading, quadrature=quadrature)

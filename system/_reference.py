@@ -12,8 +12,6 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from system._odometer import DRIVE_SIGNALS
-
 
 def _vector_field(odometer):
     @jax.jit
@@ -36,7 +34,7 @@ def simulate_scipy(odometer, u, dt, *, pose0=(0.0, 0.0, 0.0), rtol=1e-10, atol=1
     """World poses (K+1, 3) at the command boundaries, by adaptive RK45 with events."""
     u = np.asarray(u, dtype=float)
     rhs = _vector_field(odometer)
-    drives = odometer.evaluate({"u_left": jnp.asarray(u[:, 0]), "u_right": jnp.asarray(u[:, 1])})
+    drives = odometer.drive(jnp.asarray(u))
     t_cmd = float(dt) / float(odometer.theta.tau_scale)
     hi, lo = float(odometer.reset.threshold_high), float(odometer.reset.threshold_low)
     rel_up, rel_down = (float(v) for v in odometer.reset.release_levels)
@@ -55,7 +53,7 @@ def simulate_scipy(odometer, u, dt, *, pose0=(0.0, 0.0, 0.0), rtol=1e-10, atol=1
     up.terminal = down.terminal = True
     up.direction, down.direction = 1.0, -1.0
     for k in range(u.shape[0]):
-        drive = {s: drives[s][k] for s in DRIVE_SIGNALS}
+        drive = {s: drives[s][k] for s in odometer.drive_signals}
         t, t_end = 0.0, t_cmd
 
         def f(_t, s, hold, drive=drive):

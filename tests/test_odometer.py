@@ -29,8 +29,7 @@ def test_motor_map_is_the_one_it_was_built_for(odometer):
 
 
 def test_netlist_names_every_block_once(odometer):
-    used = {b for _, b, _ in system.NETLIST} | {n[1] for n in system.INTEGRATION_NODES}
-    used |= {n[3] for n in system.INTEGRATION_NODES if n[3]}
+    used = set(system.NETLIST.blocks)
     assert used == set(odometer.blocks)
     fields = {
         f for f in odometer.__dataclass_fields__ if isinstance(getattr(odometer, f), analog.Block)
@@ -208,7 +207,7 @@ def test_operating_point_out_of_range_raises():
         AnalogOdometer.thesis(((0.05, 0.05), (-4.0, 4.0)))
     odo = AnalogOdometer.thesis()
     with pytest.raises(ValueError, match="i_x"):
-        odo.replace_block("mult_x", odo.mult_x.replace(i_x=60e-9))
+        odo.replace(mult_x=odo.mult_x.replace(i_x=60e-9))
 
 
 def test_saturation_is_flagged_inside_jit(odometer):
