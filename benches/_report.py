@@ -6,6 +6,7 @@ A bench module defines ``Config`` (with ``quick()`` and ``full()``) and
 
 import json
 import math
+import string
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -101,7 +102,209 @@ def write_outputs(name, output, out_dir):
 
 
 def lookup(data, dotted):
-    """``data['a']['b']`` for ``'a.b'`` (how the README names JSON keys)."""
+    """``data['a']['b']`` for ``'a.b'`` (how the README names JSON keys); a part that is
+    a number indexes a list (``'energy_j.thesis_quoted.0'``)."""
     for part in dotted.split("."):
-        data = data[part]
+        data = data[int(part)] if isinstance(data, list | tuple) else data[part]
     return data
+
+
+# -- declarative tables: a table is a list of (label, JSON path, format) columns -----------
+
+REQUIRED = object()  # At/Column ``missing``: an absent path is an error
+
+
+class PathError(KeyError):
+    """A table asked for a JSON path the bench's data does not have."""
+
+    def __str__(self):
+        return self.args[0]
+
+
+@dataclass(frozen=True)
+class _Scope:
+    """Where a row reads: the bench's data (``/`` paths), the row's data and its key (``@``)
+    and the row's own path (for errors)."""
+
+    root: object
+    item: object
+    key: object = None
+    where: str = ""
+
+    def at(self, path):
+        """The value at ``path``: ``"a.b"`` in the row's data, ``""`` the row's data itself,
+        ``"@"`` the row's key, ``"/a.b"`` in the bench's data."""
+        if path == "@":
+            return self.key
+        base, where, path = (
+            (self.root, "", path[1:]) if path.startswith("/") else (self.item, self.where, path)
+        )
+        if not path:
+            return base
+        try:
+            return lookup(base, path)
+        except (KeyError, IndexError, TypeError, ValueError):
+            full = f"{where}.{path}" if where else path
+            raise PathError(f"no value at JSON path {full!r}") from None
+
+    def has(self, path):
+        try:
+            self.at(path)
+        except PathError:
+            return False
+        return True
+
+    def under(self, path):
+        """The scope of the data at ``path`` (same key)."""
+        if not path:
+            return self
+        where = path[1:] if path.startswith("/") else ".".join(p for p in (self.where, path) if p)
+        return _Scope(self.root, self.at(path), self.key, where)
+
+
+class _Fill(string.Formatter):
+    """``str.format`` whose fields are JSON paths of a scope: ``"{snr.tuned:.3g}"``."""
+
+    def __init__(self, scope):
+        self.scope = scope
+
+    def get_field(self, field_name, args, kwargs):
+        return self.scope.at(field_name), field_name
+
+
+def fill(template, scope):
+    """``template`` with each ``{path:spec}`` field the value at that path (braces doubled
+    for a literal brace)."""
+    return _Fill(scope).format(template)
+
+
+@dataclass(frozen=True)
+class At:
+    """A cell read from the data: the value at ``path`` (or at each of a tuple of paths),
+    written by ``fmt``: ``None`` the value as :func:`format_cell` writes it, a format spec
+    string (``".1f"``), or a function of the value(s) whose result is the cell (a unit
+    change, a ratio). ``missing``: the cell where a path is absent (default: an error)."""
+
+    path: str | tuple = ""
+    fmt: str | Callable | None = None
+    missing: object = REQUIRED
+
+    def cell(self, scope):
+        paths = self.path if isinstance(self.path, tuple) else (self.path,)
+        if self.missing is not REQUIRED and not all(scope.has(p) for p in paths):
+            return self.missing
+        values = [scope.at(p) for p in paths]
+        if self.fmt is None:
+            return values[0]
+        if isinstance(self.fmt, str):
+            return format(values[0], self.fmt)
+        return self.fmt(*values)
+
+
+@dataclass(frozen=True)
+class Column:
+    """(label, JSON path, format) of one column. ``path`` is relative to each row's data
+    (see :class:`At` for ``fmt`` and ``missing``); ``None`` where every row gives the cell
+    itself (a label column)."""
+
+    label: str
+    path: str | tuple | None = None
+    fmt: str | Callable | None = None
+    missing: object = REQUIRED
+
+    def cell(self, scope):
+        if self.path is None:
+            raise ValueError(f"column {self.label!r} has no path: its rows must give its cell")
+        return At(self.path, self.fmt, self.missing).cell(scope)
+
+
+def _cell(spec, scope):
+    """A row's own cell: a string is a template (:func:`fill`), an :class:`At` is read
+    from the data, anything else (a number, ``None``) is the cell as it is."""
+    if isinstance(spec, str):
+        return fill(spec, scope)
+    if isinstance(spec, At):
+        return spec.cell(scope)
+    return spec
+
+
+@dataclass(frozen=True)
+class Row:
+    """One row at ``base`` (a JSON path; ``""`` the data it is declared in). The cells it
+    gives fill its first columns; the other columns read their own paths under ``base``.
+    ``when``: a path (like ``base``) without which the row is left out."""
+
+    cells: tuple = ()
+    base: str = ""
+    when: str | None = None
+
+    def __init__(self, *cells, base="", when=None):
+        object.__setattr__(self, "cells", cells)
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "when", when)
+
+    def render(self, columns, scope):
+        if self.when is not None and not scope.has(self.when):
+            return []
+        if len(self.cells) > len(columns):
+            raise ValueError(f"a row gives {len(self.cells)} cells for {len(columns)} columns")
+        scope = scope.under(self.base)
+        own = [_cell(c, scope) for c in self.cells]
+        return [own + [c.cell(scope) for c in columns[len(own) :]]]
+
+
+@dataclass(frozen=True)
+class Each:
+    """One row (or several: ``rows``) per entry of the dict or list at ``path``: the entry
+    is the row's data and its key the row's ``@``. ``where``: a path an entry must have
+    (others are left out)."""
+
+    path: str = ""
+    rows: tuple = ()
+    where: str | None = None
+
+    def __init__(self, path="", *rows, where=None):
+        object.__setattr__(self, "path", path)
+        object.__setattr__(self, "rows", rows or (Row(),))
+        object.__setattr__(self, "where", where)
+
+    def render(self, columns, scope):
+        entries = scope.at(self.path)
+        pairs = entries.items() if isinstance(entries, dict) else enumerate(entries)
+        out = []
+        where = scope.under(self.path).where
+        for key, value in pairs:
+            entry = _Scope(scope.root, value, key, f"{where}.{key}" if where else str(key))
+            if self.where is None or entry.has(self.where):
+                for row in self.rows:
+                    out += row.render(columns, entry)
+        return out
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """A table declared, not built: a title (a template over the bench's data), its
+    columns and where its rows come from (:class:`Row` and :class:`Each`, in order).
+    ``when``: a path without which there is no table (a section a config leaves out)."""
+
+    title: str
+    columns: tuple
+    rows: tuple
+    when: str | None = None
+
+    def render(self, data):
+        """The :class:`Table` of ``data`` (``None`` where ``when`` is absent)."""
+        scope = _Scope(data, data)
+        if self.when is not None and not scope.has(self.when):
+            return None
+        try:
+            title = fill(self.title, scope)
+            rows = [row for source in self.rows for row in source.render(self.columns, scope)]
+        except PathError as err:
+            raise PathError(f"table {self.title!r}: {err}") from None
+        return Table(title, [c.label for c in self.columns], rows)
+
+
+def render(specs, data):
+    """The tables of ``specs`` that ``data`` has, in order."""
+    return [t for t in (s.render(data) for s in specs) if t is not None]
