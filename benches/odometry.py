@@ -13,7 +13,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from analog import fit, tune_shaper
-from benches._report import BenchOutput, Table
+from benches import published
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from system import AnalogOdometer, odometry_closed_form, position_snr
 from system._calibration import (
     calibrate_dies,
@@ -25,11 +26,12 @@ from system._calibration import (
 )
 from system._montecarlo import command_sequences, draw_dies, monte_carlo
 
-V_DD = 5.0  # V (thesis 6.3.1)
-THESIS_BIAS_COUNT = 14  # Table 5.1
-THESIS_ENERGY_J = (70e-12, 7e-9)  # 5.4.1, quoted
-THESIS_SNR_ESTIMATE = 45.0  # 5.4.2, quoted (2.2 % over 5 stages)
-THESIS_SNR_SPEC = 100.0
+V_DD = published.SUPPLY_V.value  # V
+THESIS_BIAS_COUNT = published.BIAS_CURRENT_COUNT.value
+THESIS_ENERGY_J = published.ANALOG_ENERGY_J.value  # J, at 10 us and 1 ms of operation
+THESIS_SNR_ESTIMATE = published.ANALOG_SNR_ESTIMATE.value
+THESIS_SNR_SPEC = published.ANALOG_SNR_SPEC.value
+T_OP_S = published.OPERATION_TIME_S.value  # s, the thesis's range of operation times
 
 
 NEEDS = ("throughput",)  # its cost figures are the throughput bench's, from the same run
@@ -321,8 +323,8 @@ def run(config: Config, inputs) -> BenchOutput:
         "bias_currents_by_block": thesis.bias_current_table(),
         "thesis_bias_current_count_quoted": THESIS_BIAS_COUNT,
         "energy_j": {
-            "min": float(thesis.energy_per_computation(V_DD, 10e-6)),
-            "max": float(thesis.energy_per_computation(V_DD, 1e-3)),
+            "min": float(thesis.energy_per_computation(V_DD, T_OP_S[0])),
+            "max": float(thesis.energy_per_computation(V_DD, T_OP_S[1])),
             "this_run": float(thesis.energy_per_computation(V_DD, t_op)),
             "thesis_quoted": list(THESIS_ENERGY_J),
         },
@@ -339,148 +341,150 @@ def run(config: Config, inputs) -> BenchOutput:
     )
 
 
+_P50_P5 = (Column("mismatch p50", "p50"), Column("mismatch p5", "p5"))
+_AREA_NOTE = "tuned design, {snr.design_area_factor:g}x shaper/multiplier area, dies trimmed"
+
+SNR_TABLE = TableSpec(
+    "Odometry SNR (position full scale / RMS error), random command sequences",
+    (Column("design"), Column("nominal die (noise)"), *_P50_P5, Column("thesis")),
+    (
+        Row(
+            "thesis blocks",
+            At("thesis"),
+            At("thesis_mismatch.p50"),
+            At("thesis_mismatch.p5"),
+            "{thesis_estimate_quoted:g}:1 estimate, {specification_quoted:g}:1 spec (quoted)",
+            base="snr",
+        ),
+        Row(
+            "tuned",
+            At("tuned"),
+            At("tuned_mismatch.p50"),
+            At("tuned_mismatch.p5"),
+            "target {specification_quoted:g}:1",
+            base="snr",
+        ),
+        Row(
+            "tuned, dies trimmed (motor map, shaper tails, multiplier offsets and gain)",
+            "",
+            At("p50"),
+            At("p5"),
+            "",
+            base="snr.tuned_mismatch_trimmed",
+        ),
+        Row(
+            "tuned, {design_area_factor:g}x area, dies trimmed (thesis energy)",
+            "",
+            At("design_mismatch_trimmed.p50"),
+            At("design_mismatch_trimmed.p5"),
+            "target {specification_quoted:g}:1",
+            base="snr",
+        ),
+        Row(
+            "the same, {dies} dies after a per-die gradient calibration ({steps} L-BFGS steps; "
+            "trimmed: p50 {trimmed.p50:.3g})",
+            "",
+            At("calibrated.p50"),
+            At("calibrated.p5"),
+            "",
+            base="snr.design_calibrated",
+            when="snr.design_calibrated",
+        ),
+    ),
+)
+AREA_TABLE = TableSpec(
+    "SNR under mismatch vs shaper/multiplier device area (p50 over dies)",
+    (
+        Column("area factor", "@"),
+        Column("thesis", "thesis.p50"),
+        Column("tuned", "tuned.p50"),
+        Column("tuned, trimmed", "tuned_trimmed.p50"),
+        Column("tuned, trimmed p5", "tuned_trimmed.p5"),
+    ),
+    (Each("snr_by_area_factor"),),
+)
+ENERGY_TABLE = TableSpec(
+    f"Energy per odometry computation vs current and capacitor scale ({_AREA_NOTE})",
+    (
+        Column("scale", "@"),
+        Column("energy (J)", "energy_j"),
+        Column("SNR nominal", "snr_nominal"),
+        Column("SNR mismatch p50", "snr_mismatch_trimmed.p50"),
+        Column("SNR mismatch p5", "snr_mismatch_trimmed.p5"),
+    ),
+    (Each("snr_by_energy_scale"),),
+)
+CURRENT_TABLE = TableSpec(
+    f"Currents scaled at fixed capacitance: operation time at equal energy ({_AREA_NOTE}; "
+    "the spin: full omega for the whole sequence, nominal die with noise, where the "
+    f"reset's fixed {published.RESET_SPIKE_WIDTH_S.value * 1e9:g} ns dead time costs more of "
+    "a faster computation)",
+    (
+        Column("current scale", "@"),
+        Column("sum of bias currents (A)", "sum_bias_currents_a"),
+        Column("operation time (s)", "operation_time_s"),
+        Column("energy (J)", "energy_j"),
+        Column("SNR nominal", "snr_nominal"),
+        Column("SNR mismatch p50", "snr_mismatch_trimmed.p50"),
+        Column("heading error after the spin (rad)", "spin_heading_error_rad"),
+    ),
+    (Each("snr_by_current_scale"),),
+)
+STEP_TABLE = TableSpec(
+    "Time-stepping error vs substeps per command (reference: "
+    "{step_convergence.reference_substeps} substeps; {step_convergence.wraps} full turns in "
+    "the sequence; 4th order between resets, 1st through one)",
+    (
+        Column("substeps", "@"),
+        Column("max position error (m)", "position_m"),
+        Column("max heading error (rad)", "heading_rad"),
+    ),
+    (Each("step_convergence", where="position_m"),),
+)
+
+
+def _grad_label(ratio, instances):
+    """The batched gradient's row label, naming its instances where it was measured."""
+    return "grad / forward time, dies x sequences" + (f" ({instances})" if ratio else "")
+
+
+COST_TABLE = TableSpec(
+    "Bias currents, energy and throughput",
+    (Column("quantity"), Column("computed"), Column("thesis (quoted)")),
+    (
+        Row(
+            "bias currents counted from the blocks",
+            At("bias_current_count"),
+            At("thesis_bias_current_count_quoted"),
+        ),
+        Row("energy at 5 V, 10 us (J)", At("min"), At("thesis_quoted.0"), base="energy_j"),
+        Row("energy at 5 V, 1 ms (J)", At("max"), At("thesis_quoted.1"), base="energy_j"),
+        Row("instance-steps/s (JAX, batched)", At("instance_steps_per_s"), "", base="throughput"),
+        Row(
+            "instance-steps/s (scipy solve_ivp)",
+            At("scipy_instance_steps_per_s"),
+            "",
+            base="throughput",
+        ),
+        Row("ratio vs scipy", At("ratio_vs_scipy"), "target >= 300", base="throughput"),
+        Row(
+            At(("grad_over_forward", "grad_cost.batched.instances"), fmt=_grad_label),
+            At("grad_over_forward"),
+            "target <= 3",
+            base="throughput",
+        ),
+        Row(
+            "grad / forward time, one sequence",
+            At("grad_over_forward_single"),
+            "",
+            base="throughput",
+        ),
+    ),
+)
+
+
 def _tables(d):
-    s = d["snr"]
-    acc = Table(
-        "Odometry SNR (position full scale / RMS error), random command sequences",
-        ["design", "nominal die (noise)", "mismatch p50", "mismatch p5", "thesis"],
-        [
-            [
-                "thesis blocks",
-                s["thesis"],
-                s["thesis_mismatch"]["p50"],
-                s["thesis_mismatch"]["p5"],
-                "45:1 estimate, 100:1 spec (quoted)",
-            ],
-            [
-                "tuned",
-                s["tuned"],
-                s["tuned_mismatch"]["p50"],
-                s["tuned_mismatch"]["p5"],
-                "target 100:1",
-            ],
-            [
-                "tuned, dies trimmed (motor map, shaper tails, multiplier offsets and gain)",
-                "",
-                s["tuned_mismatch_trimmed"]["p50"],
-                s["tuned_mismatch_trimmed"]["p5"],
-                "",
-            ],
-            [
-                f"tuned, {s['design_area_factor']:g}x area, dies trimmed (thesis energy)",
-                "",
-                s["design_mismatch_trimmed"]["p50"],
-                s["design_mismatch_trimmed"]["p5"],
-                "target 100:1",
-            ],
-            *(
-                [
-                    [
-                        f"the same, {c['dies']} dies after a per-die gradient calibration "
-                        f"({c['steps']} L-BFGS steps; trimmed: p50 {c['trimmed']['p50']:.3g})",
-                        "",
-                        c["calibrated"]["p50"],
-                        c["calibrated"]["p5"],
-                        "",
-                    ]
-                    for c in [s["design_calibrated"]]
-                ]
-                if "design_calibrated" in s
-                else []
-            ),
-        ],
-    )
-    area = Table(
-        "SNR under mismatch vs shaper/multiplier device area (p50 over dies)",
-        ["area factor", "thesis", "tuned", "tuned, trimmed", "tuned, trimmed p5"],
-        [
-            [
-                f,
-                v["thesis"]["p50"],
-                v["tuned"]["p50"],
-                v["tuned_trimmed"]["p50"],
-                v["tuned_trimmed"]["p5"],
-            ]
-            for f, v in d["snr_by_area_factor"].items()
-        ],
-    )
-    area_note = f"tuned design, {s['design_area_factor']:g}x shaper/multiplier area, dies trimmed"
-    en = Table(
-        f"Energy per odometry computation vs current and capacitor scale ({area_note})",
-        ["scale", "energy (J)", "SNR nominal", "SNR mismatch p50", "SNR mismatch p5"],
-        [
-            [
-                f,
-                v["energy_j"],
-                v["snr_nominal"],
-                v["snr_mismatch_trimmed"]["p50"],
-                v["snr_mismatch_trimmed"]["p5"],
-            ]
-            for f, v in d["snr_by_energy_scale"].items()
-        ],
-    )
-    cur = Table(
-        f"Currents scaled at fixed capacitance: operation time at equal energy ({area_note}; "
-        "the spin: full omega for the whole sequence, nominal die with noise, where the "
-        "reset's fixed 80 ns dead time costs more of a faster computation)",
-        [
-            "current scale",
-            "sum of bias currents (A)",
-            "operation time (s)",
-            "energy (J)",
-            "SNR nominal",
-            "SNR mismatch p50",
-            "heading error after the spin (rad)",
-        ],
-        [
-            [
-                f,
-                v["sum_bias_currents_a"],
-                v["operation_time_s"],
-                v["energy_j"],
-                v["snr_nominal"],
-                v["snr_mismatch_trimmed"]["p50"],
-                v["spin_heading_error_rad"],
-            ]
-            for f, v in d["snr_by_current_scale"].items()
-        ],
-    )
-    conv = d["step_convergence"]
-    steps = Table(
-        f"Time-stepping error vs substeps per command (reference: {conv['reference_substeps']}"
-        f" substeps; {conv['wraps']} full turns in the sequence; 4th order between resets, "
-        "1st through one)",
-        ["substeps", "max position error (m)", "max heading error (rad)"],
-        [[n, v["position_m"], v["heading_rad"]] for n, v in conv.items() if isinstance(v, dict)],
-    )
-    e = d["energy_j"]
-    t = d["throughput"]
-    cost = Table(
-        "Bias currents, energy and throughput",
-        ["quantity", "computed", "thesis (quoted)"],
-        [
-            [
-                "bias currents counted from the blocks",
-                d["bias_current_count"],
-                d["thesis_bias_current_count_quoted"],
-            ],
-            ["energy at 5 V, 10 us (J)", e["min"], THESIS_ENERGY_J[0]],
-            ["energy at 5 V, 1 ms (J)", e["max"], THESIS_ENERGY_J[1]],
-            ["instance-steps/s (JAX, batched)", t["instance_steps_per_s"], ""],
-            ["instance-steps/s (scipy solve_ivp)", t["scipy_instance_steps_per_s"], ""],
-            ["ratio vs scipy", t["ratio_vs_scipy"], "target >= 300"],
-            [
-                "grad / forward time, dies x sequences"
-                + (
-                    f" ({t['grad_cost']['batched']['instances']})" if t["grad_over_forward"] else ""
-                ),
-                t["grad_over_forward"],
-                "target <= 3",
-            ],
-            ["grad / forward time, one sequence", t["grad_over_forward_single"], ""],
-        ],
-    )
-    return [acc, area, en, cur, steps, cost]
+    return render([SNR_TABLE, AREA_TABLE, ENERGY_TABLE, CURRENT_TABLE, STEP_TABLE, COST_TABLE], d)
 
 
 def _plot_fig611(path, thesis, tuned):
@@ -525,8 +529,9 @@ def _plot_energy(path, d):
         "s-",
         label="mismatch p50, trimmed dies",
     )
-    ax.axhline(THESIS_SNR_SPEC, color="k", ls=":", label="100:1 specification")
-    ax.axhline(THESIS_SNR_ESTIMATE, color="grey", ls="--", label="45:1 thesis estimate")
+    ax.axhline(THESIS_SNR_SPEC, color="k", ls=":", label=f"{THESIS_SNR_SPEC:g}:1 specification")
+    estimate = f"{THESIS_SNR_ESTIMATE:g}:1 thesis estimate"
+    ax.axhline(THESIS_SNR_ESTIMATE, color="grey", ls="--", label=estimate)
     ax.set_xlabel("energy per odometry computation (J)")
     ax.set_ylabel("SNR")
     ax.legend(fontsize=8)
