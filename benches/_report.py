@@ -123,19 +123,22 @@ class PathError(KeyError):
 
 @dataclass(frozen=True)
 class _Scope:
-    """Where a row reads: the bench's data (``/`` paths), the row's data and its key (``@``)
-    and the row's own path (for errors)."""
+    """Where a row reads: the bench's data (``/`` paths), the row's data, the keys of the
+    entries it is in (``@``, ``@@``) and the row's own path (for errors)."""
 
     root: object
     item: object
-    key: object = None
+    keys: tuple = ()
     where: str = ""
 
     def at(self, path):
         """The value at ``path``: ``"a.b"`` in the row's data, ``""`` the row's data itself,
-        ``"@"`` the row's key, ``"/a.b"`` in the bench's data."""
-        if path == "@":
-            return self.key
+        ``"@"`` the key of its entry (``"@@"`` of the entry around that), ``"/a.b"`` in the
+        bench's data."""
+        if path and set(path) == {"@"}:
+            if len(path) > len(self.keys):
+                raise PathError(f"{path!r} is the key of no entry here")
+            return self.keys[-len(path)]
         base, where, path = (
             (self.root, "", path[1:]) if path.startswith("/") else (self.item, self.where, path)
         )
@@ -159,7 +162,7 @@ class _Scope:
         if not path:
             return self
         where = path[1:] if path.startswith("/") else ".".join(p for p in (self.where, path) if p)
-        return _Scope(self.root, self.at(path), self.key, where)
+        return _Scope(self.root, self.at(path), self.keys, where)
 
 
 class _Fill(string.Formatter):
@@ -255,13 +258,14 @@ class Row:
 
 @dataclass(frozen=True)
 class Each:
-    """One row (or several: ``rows``) per entry of the dict or list at ``path``: the entry
-    is the row's data and its key the row's ``@``. ``where``: a path an entry must have
-    (others are left out)."""
+    """One row (or several: ``rows``, each a :class:`Row` or an inner :class:`Each`) per
+    entry of the dict or list at ``path``: the entry is the row's data and its key the
+    row's ``@``. ``where``: a path an entry must have, or a function of (key, entry) that
+    says whether to keep it."""
 
     path: str = ""
     rows: tuple = ()
-    where: str | None = None
+    where: str | Callable | None = None
 
     def __init__(self, path="", *rows, where=None):
         object.__setattr__(self, "path", path)
@@ -274,11 +278,16 @@ class Each:
         out = []
         where = scope.under(self.path).where
         for key, value in pairs:
-            entry = _Scope(scope.root, value, key, f"{where}.{key}" if where else str(key))
-            if self.where is None or entry.has(self.where):
+            entry = _Scope(scope.root, value, (*scope.keys, key), f"{where}.{key}".lstrip("."))
+            if self._keeps(key, entry):
                 for row in self.rows:
                     out += row.render(columns, entry)
         return out
+
+    def _keeps(self, key, entry):
+        if self.where is None:
+            return True
+        return self.where(key, entry.item) if callable(self.where) else entry.has(self.where)
 
 
 @dataclass(frozen=True)

@@ -31,9 +31,12 @@ from analog._tuning import (
     tune_shaper,
     tune_shaper_robust,
 )
-from benches._report import BenchOutput, Table
+from benches import published
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 
 THREE_SIGMA = 100 * (1 - 0.0013499)  # one-sided 3-sigma percentile, 99.865 %
+FIT_TARGET_RMS_REL, MISMATCH_TARGET_RMS_REL = published.SHAPER_FIT_WANTED.value
+SHAPERS = ("sine_shaper", "cosine_shaper")
 
 
 @dataclass(frozen=True)
@@ -135,7 +138,7 @@ def shaper_section(cls, config, key):
         result = tune_shaper(thesis, steps=config.tune_steps, budget_a=factor * budget)
         by_power[f"{factor:g}"] = (result.model, _design(result.model, result))
     tuned = by_power["1"][0]
-    met = [f for f, (_, d) in by_power.items() if d["rms_rel"] <= 1e-3]
+    met = [f for f, (_, d) in by_power.items() if d["rms_rel"] <= FIT_TARGET_RMS_REL]
     # The design that meets the 0.1 % target at the least power (else the most precise).
     best = by_power[min(met, key=float) if met else max(by_power, key=float)][0]
     k_mc, k_robust = jax.random.split(key)
@@ -166,7 +169,11 @@ def shaper_section(cls, config, key):
             errs = errors(_scaled_area(design, factor), mc_keys).rms_rel
             area[name][str(factor)] = _percentiles(errs)
     meets = {
-        name: [f for f in config.area_factors if area[name][str(f)]["rms_rel_3sigma"] <= 0.01]
+        name: [
+            f
+            for f in config.area_factors
+            if area[name][str(f)]["rms_rel_3sigma"] <= MISMATCH_TARGET_RMS_REL
+        ]
         for name in area
     }
     return {
@@ -194,15 +201,17 @@ def shaper_section(cls, config, key):
     }
 
 
-DI_1_A = np.linspace(-20e-9, 20e-9, 81)  # the multiplier sweep: input 1 along each curve
-DI_2_A = np.array([-20e-9, -10e-9, 0.0, 10e-9, 20e-9])  # ... one curve per input 2
+DI_1_A = np.linspace(*published.GILBERT_DI1_RANGE_A.value, 81)  # the multiplier sweep: input 1
+DI_2_A = np.array(published.GILBERT_DI2_A.value)  # ... one curve per input 2
+DI_MAX_A = published.GILBERT_DI1_RANGE_A.value[1]  # A, each input's full scale
+THESIS_GILBERT_RMS_REL = published.GILBERT_WORST_RMS_REL.value
 
 
 def _gilbert_curves(m):
     """RMS error / full scale of each di_2 curve of the multiplier's static map."""
     exact = DI_1_A[:, None] * DI_2_A[None, :] / 100e-9
     out = m(DI_1_A[:, None], DI_2_A[None, :])
-    return jnp.sqrt(jnp.mean((out - exact) ** 2, axis=0)) / m.full_scale(20e-9, 20e-9)
+    return jnp.sqrt(jnp.mean((out - exact) ** 2, axis=0)) / m.full_scale(DI_MAX_A, DI_MAX_A)
 
 
 # A compiled program: evaluated eagerly, every operation would compile on its own.
@@ -230,7 +239,7 @@ def gilbert_section(config, key):
     nominal = GilbertMultiplier.thesis()
     ratios = np.array([1.0, 0.998, 0.995, 0.99, 0.98, 0.95])
     body = {f"{r:.3f}": _worst(nominal.replace(kappa_core=0.7 * r)) for r in ratios}
-    # Which kappa ratio reproduces the thesis's 0.6 % (the error is linear in 1 - r here).
+    # Which kappa ratio reproduces the thesis's error (the error is linear in 1 - r here).
     per_unit = body["0.990"] / 0.01
     draws, raw, trimmed = _gilbert_monte_carlo(nominal, jax.random.split(key, config.mc_draws))
     return {
@@ -238,12 +247,12 @@ def gilbert_section(config, key):
             "worst_rms_rel": _worst(nominal),
             "rms_rel_by_di2": np.asarray(_curve_rms(nominal)).tolist(),
             "di2_a": DI_2_A.tolist(),
-            "thesis_worst_rms_rel": 0.006,
-            "full_scale_a": float(nominal.full_scale(20e-9, 20e-9)),
+            "thesis_worst_rms_rel": THESIS_GILBERT_RMS_REL,
+            "full_scale_a": float(nominal.full_scale(DI_MAX_A, DI_MAX_A)),
         },
         "body_effect": {
             "worst_rms_rel_by_kappa_ratio": body,
-            "kappa_ratio_for_thesis_error": 1.0 - 0.006 / per_unit,
+            "kappa_ratio_for_thesis_error": 1.0 - THESIS_GILBERT_RMS_REL / per_unit,
         },
         "mismatch": {
             "worst_rms_rel_p50": float(np.percentile(raw, 50)),
@@ -258,14 +267,20 @@ def gilbert_section(config, key):
 def integrator_section():
     integ = CapacitorIntegrator.thesis()
     reset = ModulusReset.thesis()
-    # 1 V per turn (1/2π V per rad), 2π rad/s full scale, 100 nA full scale (6.1).
-    c = size_capacitance(100e-9, 1.0 / (2 * np.pi), 2 * np.pi, 1e5)
+    # The thesis's sizing (6.1): 1 V per turn, 100 nA <-> 2π rad/s, tau_scale 1e5.
+    i_fs = published.OMEGA_FULL_SCALE_A.value
+    c = size_capacitance(
+        i_fs,
+        published.V_PER_TURN.value / (2 * np.pi),
+        published.OMEGA_FULL_SCALE_RAD_S.value,
+        published.TAU_SCALE.value,
+    )
     side = moscap_side_m(c, analog.Process.thesis().c_density)
     rad_per_v = 2 * np.pi / float(reset.period_v)
-    lost_v = 100e-9 * float(reset.spike_width_s) / float(integ.c_farad)
+    lost_v = i_fs * float(reset.spike_width_s) / float(integ.c_farad)
     return {
         "c_farad": float(c),
-        "thesis_c_farad": 1e-12,
+        "thesis_c_farad": published.INTEGRATOR_C_F.value,
         "moscap_side_m": float(side),
         "tau_scale": float(integ.tau_scale),
         "ktc_noise_rms_v": float(integ.ktc_noise_rms()),
@@ -308,127 +323,168 @@ def run(config: Config) -> BenchOutput:
     )
 
 
+_FIT = published.SHAPER_FIT_ERROR.value
+
+
+def _shaper_rows(name):
+    """The shaper table's rows of one block: nominal designs, then mismatch raw and trimmed."""
+    raw = [
+        Row(
+            name,
+            f"{design}, mismatch p50 / 3σ",
+            At("rms_rel_p50"),
+            At("rms_rel_3sigma"),
+            f"target {MISMATCH_TARGET_RMS_REL:g} at 3σ" if design == "robust" else "",
+            base=f"{name}.mismatch_by_design.{design}",
+        )
+        for design in ("thesis", "tuned", "robust")
+    ]
+    trimmed = [
+        Row(
+            name,
+            f"{design}, trimmed dies p50 / 3σ",
+            At("rms_rel_p50"),
+            At("rms_rel_3sigma"),
+            "",
+            base=f"{name}.trimmed_mismatch_by_design.{design}",
+        )
+        for design in ("tuned", "tuned_target")
+    ]
+    return (
+        Row(
+            name,
+            "thesis design",
+            At("rms_rel"),
+            At("max_rel"),
+            f"{_FIT['rms_rel']:g} / {_FIT['max_rel']:g} circuit vs sine (quoted)",
+            base=f"{name}.thesis",
+        ),
+        Row(
+            name,
+            "tuned, equal amplitude and power",
+            At("rms_rel"),
+            At("max_rel"),
+            f"target {FIT_TARGET_RMS_REL:g} RMS",
+            base=f"{name}.tuned",
+        ),
+        *raw,
+        *trimmed,
+    )
+
+
+SHAPER_TABLE = TableSpec(
+    "Shaper sine-fitting error (fractions of the fitted amplitude)",
+    tuple(Column(c) for c in ("block", "design", "RMS (or p50)", "max (or 3σ)", "thesis / target")),
+    tuple(row for name in SHAPERS for row in _shaper_rows(name)),
+)
+POWER_TABLE = TableSpec(
+    "Tuned shaper at the thesis amplitude vs bias budget",
+    (
+        Column("block"),
+        Column("budget (x thesis)", "@"),
+        Column("total bias (nA)", "total_bias_a", fmt=lambda a: a * 1e9),
+        Column("RMS", "rms_rel"),
+        Column("max", "max_rel"),
+        Column("max IC", "max_inversion_coefficient"),
+    ),
+    tuple(Each(f"{name}.tuned_by_power_budget", Row(name)) for name in SHAPERS),
+)
+
+
+def _side_um(factor, side_m):
+    """W = L at an area factor, um (the side grows as the square root of the area)."""
+    return f"{side_m * np.sqrt(float(factor)) * 1e6:.1f}"
+
+
+def _area_rows(name):
+    side = At(("@", f"/{name}.area_sweep.device_side_m_at_factor_1"), fmt=_side_um)
+    return Each(f"{name}.area_sweep.by_area_factor", Each("", Row(name, "{@@}", At("@"), side)))
+
+
+AREA_TABLE = TableSpec(
+    "Shaper under mismatch vs device area (W = L of every pair device)",
+    (
+        Column("block"),
+        Column("design"),
+        Column("area factor"),
+        Column("W = L (um)"),
+        Column("RMS p50", "rms_rel_p50"),
+        Column("RMS 3σ", "rms_rel_3sigma"),
+    ),
+    tuple(_area_rows(name) for name in SHAPERS),
+)
+GILBERT_TABLE = TableSpec(
+    "Gilbert multiplier on the thesis sweep (dI1 ±20 nA, dI2 in {{0, ±10, ±20}} nA)",
+    (Column("case"), Column("worst RMS / full scale"), Column("thesis")),
+    (
+        Row(
+            "nominal (matched kappa)",
+            At("worst_rms_rel"),
+            "{thesis_worst_rms_rel:g} (quoted)",
+            base="gilbert.thesis_sweep",
+        ),
+        Each(
+            "gilbert.body_effect.worst_rms_rel_by_kappa_ratio",
+            Row("kappa_core/kappa_in = {@}", At(""), ""),
+            where=lambda ratio, _: ratio != "1.000",
+        ),
+        Row("mismatch p50 (raw)", At("worst_rms_rel_p50"), "", base="gilbert.mismatch"),
+        Row("mismatch p99 (raw)", At("worst_rms_rel_p99"), "", base="gilbert.mismatch"),
+        Row(
+            "mismatch p50 (output offset trimmed)",
+            At("trimmed_worst_rms_rel_p50"),
+            "",
+            base="gilbert.mismatch",
+        ),
+        Row(
+            "mismatch p99 (output offset trimmed)",
+            At("trimmed_worst_rms_rel_p99"),
+            "",
+            base="gilbert.mismatch",
+        ),
+    ),
+)
+INTEGRATOR_TABLE = TableSpec(
+    "Integrator sizing (6.1) and modulus reset (6.2)",
+    (Column("quantity"), Column("computed"), Column("thesis")),
+    (
+        Row(
+            "C for 100 nA <-> 2π rad/s at τ_scale 1e5 (F)",
+            At("c_farad"),
+            At("thesis_c_farad"),
+            base="integrator",
+        ),
+        Row(
+            "MOSCAP side at 2400 aF/um² (m)",
+            At("moscap_side_m"),
+            published.MOSCAP_SIDE_M.value,
+            base="integrator",
+        ),
+        Row("kT/C noise (V rms)", At("ktc_noise_rms_v"), "", base="integrator"),
+        Row(
+            "reset dead time, world time (s)",
+            At("dead_time_world_s"),
+            published.RESET_DEAD_TIME_WORLD_S.value,
+            base="integrator.reset",
+        ),
+        Row(
+            "angle lost per wrap at 100 nA (rad)",
+            At("angle_lost_per_wrap_at_full_scale_rad"),
+            "",
+            base="integrator.reset",
+        ),
+        Row(
+            "angle error per wrap from residual (rad)",
+            At("angle_error_per_wrap_from_residual_rad"),
+            f"{published.RESET_RESIDUAL_V.value * 1e3:g} mV residual",
+            base="integrator.reset",
+        ),
+    ),
+)
+
+
 def _tables(d):
-    rows, power_rows, area_rows = [], [], []
-    for name in ("sine_shaper", "cosine_shaper"):
-        s = d[name]
-        raw, trim = s["mismatch_by_design"], s["trimmed_mismatch_by_design"]
-        rows += [
-            [
-                name,
-                "thesis design",
-                s["thesis"]["rms_rel"],
-                s["thesis"]["max_rel"],
-                "0.05 / 0.08 circuit vs sine (quoted)",
-            ],
-            [
-                name,
-                "tuned, equal amplitude and power",
-                s["tuned"]["rms_rel"],
-                s["tuned"]["max_rel"],
-                "target 0.001 RMS",
-            ],
-        ]
-        for design in ("thesis", "tuned", "robust"):
-            rows.append(
-                [
-                    name,
-                    f"{design}, mismatch p50 / 3σ",
-                    raw[design]["rms_rel_p50"],
-                    raw[design]["rms_rel_3sigma"],
-                    "target 0.01 at 3σ" if design == "robust" else "",
-                ]
-            )
-        for design in ("tuned", "tuned_target"):
-            rows.append(
-                [
-                    name,
-                    f"{design}, trimmed dies p50 / 3σ",
-                    trim[design]["rms_rel_p50"],
-                    trim[design]["rms_rel_3sigma"],
-                    "",
-                ]
-            )
-        for factor, t in s["tuned_by_power_budget"].items():
-            power_rows.append(
-                [
-                    name,
-                    factor,
-                    t["total_bias_a"] * 1e9,
-                    t["rms_rel"],
-                    t["max_rel"],
-                    t["max_inversion_coefficient"],
-                ]
-            )
-        sweep = s["area_sweep"]
-        for case, by_factor in sweep["by_area_factor"].items():
-            for factor, p in by_factor.items():
-                side = sweep["device_side_m_at_factor_1"] * np.sqrt(float(factor)) * 1e6
-                area_rows.append(
-                    [name, case, factor, f"{side:.1f}", p["rms_rel_p50"], p["rms_rel_3sigma"]]
-                )
-    shaper = Table(
-        "Shaper sine-fitting error (fractions of the fitted amplitude)",
-        ["block", "design", "RMS (or p50)", "max (or 3σ)", "thesis / target"],
-        rows,
-    )
-    power = Table(
-        "Tuned shaper at the thesis amplitude vs bias budget",
-        ["block", "budget (x thesis)", "total bias (nA)", "RMS", "max", "max IC"],
-        power_rows,
-    )
-    area = Table(
-        "Shaper under mismatch vs device area (W = L of every pair device)",
-        ["block", "design", "area factor", "W = L (um)", "RMS p50", "RMS 3σ"],
-        area_rows,
-    )
-    g = d["gilbert"]
-    gil = Table(
-        "Gilbert multiplier on the thesis sweep (dI1 ±20 nA, dI2 in {0, ±10, ±20} nA)",
-        ["case", "worst RMS / full scale", "thesis"],
-        [
-            ["nominal (matched kappa)", g["thesis_sweep"]["worst_rms_rel"], "0.006 (quoted)"],
-            *[
-                [f"kappa_core/kappa_in = {r}", v, ""]
-                for r, v in g["body_effect"]["worst_rms_rel_by_kappa_ratio"].items()
-                if r != "1.000"
-            ],
-            ["mismatch p50 (raw)", g["mismatch"]["worst_rms_rel_p50"], ""],
-            ["mismatch p99 (raw)", g["mismatch"]["worst_rms_rel_p99"], ""],
-            [
-                "mismatch p50 (output offset trimmed)",
-                g["mismatch"]["trimmed_worst_rms_rel_p50"],
-                "",
-            ],
-            [
-                "mismatch p99 (output offset trimmed)",
-                g["mismatch"]["trimmed_worst_rms_rel_p99"],
-                "",
-            ],
-        ],
-    )
-    i = d["integrator"]
-    integ = Table(
-        "Integrator sizing (6.1) and modulus reset (6.2)",
-        ["quantity", "computed", "thesis"],
-        [
-            ["C for 100 nA <-> 2π rad/s at τ_scale 1e5 (F)", i["c_farad"], i["thesis_c_farad"]],
-            ["MOSCAP side at 2400 aF/um² (m)", i["moscap_side_m"], 20e-6],
-            ["kT/C noise (V rms)", i["ktc_noise_rms_v"], ""],
-            ["reset dead time, world time (s)", i["reset"]["dead_time_world_s"], 8e-3],
-            [
-                "angle lost per wrap at 100 nA (rad)",
-                i["reset"]["angle_lost_per_wrap_at_full_scale_rad"],
-                "",
-            ],
-            [
-                "angle error per wrap from residual (rad)",
-                i["reset"]["angle_error_per_wrap_from_residual_rad"],
-                "50 mV residual",
-            ],
-        ],
-    )
-    return [shaper, power, area, gil, integ]
+    return render([SHAPER_TABLE, POWER_TABLE, AREA_TABLE, GILBERT_TABLE, INTEGRATOR_TABLE], d)
 
 
 def _plot_shapers(path, sine_models, cos_models):
@@ -469,10 +525,10 @@ def _plot_shapers(path, sine_models, cos_models):
 def _plot_gilbert(path, models):
     from matplotlib import pyplot as plt
 
-    d1 = np.linspace(-20e-9, 20e-9, 81)
-    d2 = np.linspace(-20e-9, 20e-9, 81)
+    d1 = np.linspace(*published.GILBERT_DI1_RANGE_A.value, 81)
+    d2 = d1
     nominal = models["nominal"]
-    fs = float(nominal.full_scale(20e-9, 20e-9))
+    fs = float(nominal.full_scale(DI_MAX_A, DI_MAX_A))
     median = int(np.argsort(models["raw"])[len(models["raw"]) // 2])
     instance = jax.tree.map(lambda x: x[median], models["draws"])
     cases = [
