@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benches._report import BenchOutput, Table
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from digital import FixedPointEKF
 from system import (
     AnalogEKF,
@@ -378,93 +378,75 @@ def _headline(scores, scan):
     }
 
 
+MAIN_TABLE = TableSpec(
+    "EKF on {runs} truth runs: position RMSE, consistency (NEES 95 % interval "
+    "[{nees_interval_95.0:.2f}, {nees_interval_95.1:.2f}], 3 dof; NIS 1 dof), energy "
+    "({energy_preset} digital assumptions for both)",
+    (
+        Column("filter", "@"),
+        Column("RMSE (m)", "rmse_m"),
+        Column("NEES", "nees"),
+        Column("NIS", "nis"),
+        Column("min eig P", "min_eig"),
+        Column("J / update", "energy_j_per_update"),
+        Column("J / s", "energy_j_per_s"),
+    ),
+    (Each("filters"),),
+)
+LONG_TABLE = TableSpec(
+    "P over one long run (circling near the start): smallest eigenvalue, largest asymmetry",
+    (
+        Column("filter", "@"),
+        Column("steps", "steps"),
+        Column("min eigenvalue", "min_eig"),
+        Column("max |P - P'|", "max_asymmetry"),
+        Column("RMSE (m)", "rmse_m"),
+    ),
+    (Each("positive_definite_long_run"),),
+)
+SCAN_TABLE = TableSpec(
+    "Against the measurement interval (same truth): RMSE and power, "
+    "{energy_preset} digital assumptions (datasheet preset in the last column)",
+    (
+        Column("commands per update", "@"),
+        Column("updates/s", "updates_per_s"),
+        Column("RMSE float (m)", "float.rmse_m"),
+        Column("RMSE analog (m)", "analog.rmse_m"),
+        Column("RMSE fixed_16 (m)", "fixed_16.rmse_m"),
+        Column("analog (W)", "analog.energy_j_per_s"),
+        Column("fixed_16 (W)", "fixed_16.energy_j_per_s"),
+        Column("fixed_16 / analog", "fixed_16_energy_over_analog"),
+        Column("same, datasheet", "fixed_16_energy_over_analog_datasheet"),
+    ),
+    (Each("by_measure_interval", where="fixed_16"),),
+)
+_RMSE, _ENERGY = f"{RMSE_TARGET_RATIO:g}", f"{ENERGY_TARGET_RATIO:g}"
+HEADLINE_TABLE = TableSpec(
+    f"Target: analog RMSE within {_RMSE}x of float at >= {_ENERGY}x less energy than fixed_16",
+    (Column("quantity"), Column("measured"), Column("target")),
+    (
+        Row(
+            "analog RMSE / float RMSE (nominal die)",
+            At("headline.analog_rmse_over_float"),
+            f"<= {_RMSE}",
+        ),
+        Row(
+            "analog RMSE / float RMSE (mismatched dies, trimmed)",
+            At("headline.analog_mismatch_rmse_over_float"),
+            f"<= {_RMSE}",
+        ),
+        Row(
+            "fixed_16 energy / analog energy (J/s)",
+            At("headline.fixed_16_energy_over_analog"),
+            f">= {_ENERGY}",
+        ),
+    ),
+    when="headline.analog_rmse_over_float",  # the headline needs the 16-bit filter
+)
+
+
 def _tables(d):
-    lo, hi = d["nees_interval_95"]
-    rows = []
-    for name, s in d["filters"].items():
-        rows.append(
-            [
-                name,
-                s["rmse_m"],
-                s["nees"],
-                s["nis"],
-                s["min_eig"],
-                s["energy_j_per_update"],
-                s["energy_j_per_s"],
-            ]
-        )
-    main = Table(
-        f"EKF on {d['runs']} truth runs: position RMSE, consistency (NEES 95 % interval "
-        f"[{lo:.2f}, {hi:.2f}], 3 dof; NIS 1 dof), energy ({d['energy_preset']} "
-        "digital assumptions for both)",
-        ["filter", "RMSE (m)", "NEES", "NIS", "min eig P", "J / update", "J / s"],
-        rows,
-    )
-    long = Table(
-        "P over one long run (circling near the start): smallest eigenvalue, largest asymmetry",
-        ["filter", "steps", "min eigenvalue", "max |P - P'|", "RMSE (m)"],
-        [
-            [n, v["steps"], v["min_eig"], v["max_asymmetry"], v["rmse_m"]]
-            for n, v in d["positive_definite_long_run"].items()
-        ],
-    )
-    scan = Table(
-        "Against the measurement interval (same truth): RMSE and power, "
-        f"{d['energy_preset']} digital assumptions (datasheet preset in the last column)",
-        [
-            "commands per update",
-            "updates/s",
-            "RMSE float (m)",
-            "RMSE analog (m)",
-            "RMSE fixed_16 (m)",
-            "analog (W)",
-            "fixed_16 (W)",
-            "fixed_16 / analog",
-            "same, datasheet",
-        ],
-        [
-            [
-                m,
-                r["updates_per_s"],
-                r["float"]["rmse_m"],
-                r["analog"]["rmse_m"],
-                r["fixed_16"]["rmse_m"],
-                r["analog"]["energy_j_per_s"],
-                r["fixed_16"]["energy_j_per_s"],
-                r["fixed_16_energy_over_analog"],
-                r["fixed_16_energy_over_analog_datasheet"],
-            ]
-            for m, r in d["by_measure_interval"].items()
-            if "fixed_16" in r
-        ],
-    )
-    tables = [main, scan, long]
-    h = d["headline"]
-    if h:
-        tables.append(
-            Table(
-                "Target: analog RMSE within 1.5x of float at >= 10x less energy than fixed_16",
-                ["quantity", "measured", "target"],
-                [
-                    [
-                        "analog RMSE / float RMSE (nominal die)",
-                        h["analog_rmse_over_float"],
-                        "<= 1.5",
-                    ],
-                    [
-                        "analog RMSE / float RMSE (mismatched dies, trimmed)",
-                        h["analog_mismatch_rmse_over_float"],
-                        "<= 1.5",
-                    ],
-                    [
-                        "fixed_16 energy / analog energy (J/s)",
-                        h["fixed_16_energy_over_analog"],
-                        ">= 10",
-                    ],
-                ],
-            )
-        )
-    return tables
+    return render([MAIN_TABLE, SCAN_TABLE, LONG_TABLE, HEADLINE_TABLE], d)
 
 
 def _ellipse(p2, n_sigma=2.0, n=60):
