@@ -38,7 +38,8 @@ import numpy as np
 import digital
 from analog._constants import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
 from benches import odometry as odometry_bench
-from benches._report import BenchOutput, Table
+from benches import published
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from system import odometry_closed_form, position_snr
 
 NEEDS = ("odometry", "ekf")
@@ -193,12 +194,12 @@ def run(config: Config, inputs=None) -> BenchOutput:
         "odometry": odometry_section(odo["data"], odo["config"], config.words),
         "ekf": ekf_section(inputs["ekf"]["data"]),
         "thesis_quoted": {
-            "analog_energy_j": list(odometry_bench.THESIS_ENERGY_J),
-            "analog_snr_estimate": odometry_bench.THESIS_SNR_ESTIMATE,
-            "analog_snr_specification": odometry_bench.THESIS_SNR_SPEC,
-            "digital_energy_j_per_step": 35e-9,
-            "digital_snr_8_bit": 256.0,
-            "bias_current_count": odometry_bench.THESIS_BIAS_COUNT,
+            "analog_energy_j": list(published.ANALOG_ENERGY_J.value),
+            "analog_snr_estimate": published.ANALOG_SNR_ESTIMATE.value,
+            "analog_snr_specification": published.ANALOG_SNR_SPEC.value,
+            "digital_energy_j_per_step": published.DIGITAL_ENERGY_J_PER_STEP.value,
+            "digital_snr_8_bit": published.DIGITAL_SNR_8_BIT.value,
+            "bias_current_count": published.BIAS_CURRENT_COUNT.value,
         },
     }
     return BenchOutput(
@@ -206,87 +207,89 @@ def run(config: Config, inputs=None) -> BenchOutput:
     )
 
 
-def _tables(d):
-    o, q = d["odometry"], d["thesis_quoted"]
-    a = o["analog"]
-    rows = [
-        [
-            f"analog, tuned, {a['design_area_factor']:g}x area, trimmed (noise + mismatch p50)",
-            a["energy_j"],
-            a["snr"],
-            f"{a['bias_current_count']} currents, {a['sum_bias_currents_a']:.3g} A, "
-            f"{a['v_dd']:g} V, {a['operation_time_s']:.3g} s",
-            f"{q['analog_energy_j'][0]:.3g}-{q['analog_energy_j'][1]:.3g} J, "
-            f"{q['analog_snr_estimate']:g}:1 estimate, {q['analog_snr_specification']:g}:1 spec",
-        ],
-        [
+def _digital_quoted(bits, energy_j, snr):
+    """The thesis's microcontroller figures, quoted on the 8-bit row (where it gives them)."""
+    return f"{energy_j:.3g} J/step, {snr:g}:1 at 8 bits" if bits == "8" else ""
+
+
+ODOMETRY_TABLE = TableSpec(
+    "Energy per odometry computation vs measured SNR (one command sequence)",
+    (
+        Column("computer"),
+        Column("energy (J)", "energy_j"),
+        Column("SNR", "snr"),
+        Column("how"),
+        Column("thesis (quoted)"),
+    ),
+    (
+        Row(
+            "analog, tuned, {design_area_factor:g}x area, trimmed (noise + mismatch p50)",
+            At("energy_j"),
+            At("snr"),
+            "{bias_current_count} currents, {sum_bias_currents_a:.3g} A, {v_dd:g} V, "
+            "{operation_time_s:.3g} s",
+            "{/thesis_quoted.analog_energy_j.0:.3g}-{/thesis_quoted.analog_energy_j.1:.3g} J, "
+            "{/thesis_quoted.analog_snr_estimate:g}:1 estimate, "
+            "{/thesis_quoted.analog_snr_specification:g}:1 spec",
+            base="odometry.analog",
+        ),
+        Row(
             "analog, thesis blocks (noise + mismatch p50)",
-            a["energy_j_thesis_design"],
-            a["snr_thesis_design_mismatch"],
-            "nominal die: " + f"{a['snr_thesis_design_nominal']:.3g}",
+            At("energy_j_thesis_design"),
+            At("snr_thesis_design_mismatch"),
+            "nominal die: {snr_thesis_design_nominal:.3g}",
             "",
-        ],
-    ]
-    for bits, v in o["digital"].items():
-        rows.append(
-            [
-                f"fixed point, {bits} bits (thesis assumptions; datasheet "
-                f"{v['energy_j_datasheet']:.3g} J)",
-                v["energy_j"],
-                v["snr"],
-                f"{v['cycles_per_step']:g} cycles/step, ops/step {v['ops_per_step']}",
-                f"{q['digital_energy_j_per_step']:.3g} J/step, 256:1 at 8 bits"
-                if bits == "8"
-                else "",
-            ]
-        )
-    odo_table = Table(
-        "Energy per odometry computation vs measured SNR (one command sequence)",
-        ["computer", "energy (J)", "SNR", "how", "thesis (quoted)"],
-        rows,
-    )
-    e = d["ekf"]
-    ekf_rows = [
-        [
-            "analog (mismatched dies, trimmed)",
-            e["analog"]["energy_j"],
-            e["analog"]["snr"],
-            e["analog"]["rmse_m"],
-        ]
-    ]
-    ekf_rows += [
-        [f"fixed point, {b} bits", v["energy_j"], v["snr"], v["rmse_m"]]
-        for b, v in e["digital"].items()
-    ]
-    ekf_table = Table(
-        f"Energy per EKF update cycle vs SNR (position full scale {e['position_full_scale_m']:.3g}"
-        f" m / RMSE; float64 filter SNR {e['float_snr']:.3g})",
-        ["filter", "energy (J)", "SNR", "RMSE (m)"],
-        ekf_rows,
-    )
-    head = Table(
-        "Headline: digital energy at the analog computer's measured SNR / analog energy",
-        [
-            "computation",
-            "analog SNR",
-            "analog energy (J)",
-            "digital energy at that SNR (J)",
-            "ratio (thesis assumptions)",
-            "how",
-        ],
-        [
-            [
-                name,
-                s["analog"]["snr"],
-                s["analog"]["energy_j"],
-                s["digital_energy_at_analog_snr_j"],
-                s["energy_ratio_at_equal_snr"],
-                s["digital_energy_at_analog_snr_how"],
-            ]
-            for name, s in (("odometry", o), ("EKF update", e))
-        ],
-    )
-    return [odo_table, ekf_table, head]
+            base="odometry.analog",
+        ),
+        Each(
+            "odometry.digital",
+            Row(
+                "fixed point, {@} bits (thesis assumptions; datasheet {energy_j_datasheet:.3g} J)",
+                At("energy_j"),
+                At("snr"),
+                "{cycles_per_step:g} cycles/step, ops/step {ops_per_step}",
+                At(
+                    (
+                        "@",
+                        "/thesis_quoted.digital_energy_j_per_step",
+                        "/thesis_quoted.digital_snr_8_bit",
+                    ),
+                    fmt=_digital_quoted,
+                ),
+            ),
+        ),
+    ),
+)
+EKF_TABLE = TableSpec(
+    "Energy per EKF update cycle vs SNR (position full scale {ekf.position_full_scale_m:.3g}"
+    " m / RMSE; float64 filter SNR {ekf.float_snr:.3g})",
+    (
+        Column("filter"),
+        Column("energy (J)", "energy_j"),
+        Column("SNR", "snr"),
+        Column("RMSE (m)", "rmse_m"),
+    ),
+    (
+        Row("analog (mismatched dies, trimmed)", base="ekf.analog"),
+        Each("ekf.digital", Row("fixed point, {@} bits")),
+    ),
+)
+HEADLINE_TABLE = TableSpec(
+    "Headline: digital energy at the analog computer's measured SNR / analog energy",
+    (
+        Column("computation"),
+        Column("analog SNR", "analog.snr"),
+        Column("analog energy (J)", "analog.energy_j"),
+        Column("digital energy at that SNR (J)", "digital_energy_at_analog_snr_j"),
+        Column("ratio (thesis assumptions)", "energy_ratio_at_equal_snr"),
+        Column("how", "digital_energy_at_analog_snr_how"),
+    ),
+    (Row("odometry", base="odometry"), Row("EKF update", base="ekf")),
+)
+
+
+def _tables(d):
+    return render([ODOMETRY_TABLE, EKF_TABLE, HEADLINE_TABLE], d)
 
 
 def _plot(path, d):
