@@ -24,10 +24,12 @@ import jax.numpy as jnp
 import numpy as np
 
 import digital
-from benches._report import BenchOutput, Table
+from benches import published
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from digital import FixedPointOdometer, OpCount, QFormat
 
 REFERENCE_WORD = 16
+THESIS_CLOCK_HZ = published.DIGITAL_CLOCK_HZ.value
 
 
 @dataclass(frozen=True)
@@ -142,8 +144,8 @@ def odometry_section(config):
         "energy_j": s_arc["energy_j"],
         "energy_j_thesis_count": s_thesis["energy_j"],
         "time_s": {f"{f / 1e6:g}MHz": cycles_mpy / f for f in config.clocks_hz},
-        "time_s_thesis_count_32MHz": s_thesis["cycles"]["thesis"] / 32e6,
-        "time_s_thesis_printed": 0.1e-6,
+        "time_s_thesis_count_32MHz": s_thesis["cycles"]["thesis"] / THESIS_CLOCK_HZ,
+        "time_s_thesis_printed": published.DIGITAL_TIME_S_PER_STEP.value,
         "snr_by_bits": {w: b["snr_median"] for w, b in by_bits.items()},
         "snr_thesis_by_bits": {w: digital.thesis_snr(w) for w in config.words},
         "energy_j_by_bits": {
@@ -197,103 +199,81 @@ def run(config: Config) -> BenchOutput:
     )
 
 
-def _tables(d):
-    o = d["odometry"]
-    kinds = ("mul", "div", "add", "shift", "compare", "call")
-    ops = Table(
-        f"Odometry step (4.2), {o['reference_bits']}-bit twin (arc branch) vs the thesis count",
-        ["count", *kinds, "cycles 5/op", "cycles MSP430+MPY32", "E thesis (J)", "E datasheet (J)"],
-        [
-            [
-                "thesis (5.4.1)",
-                *[o["ops_thesis"].get(k, 0) for k in kinds],
-                o["cycles_thesis_count"]["thesis"],
-                o["cycles_thesis_count"]["msp430_mpy32"],
-                o["energy_j_thesis_count"]["thesis"],
-                o["energy_j_thesis_count"]["datasheet"],
-            ],
-            [
-                "measured, sin_cos as a call",
-                *[o["ops_inline"].get(k, 0) for k in kinds],
-                None,
-                None,
-                None,
-                None,
-            ],
-            [
-                "measured, all operations",
-                *[o["ops"].get(k, 0) for k in kinds],
-                o["cycles"]["thesis"],
-                o["cycles"]["msp430_mpy32"],
-                o["energy_j"]["thesis"],
-                o["energy_j"]["datasheet"],
-            ],
-        ],
+KINDS = ("mul", "div", "add", "shift", "compare", "call")
+
+
+def _ops_row(label, ops, cycles=None, energy=None):
+    """A row of the operation table: counts by kind, then cycles and energy (or none)."""
+    costs = (
+        [None] * 4
+        if cycles is None
+        else [At(f"{cycles}.{m}") for m in ("thesis", "msp430_mpy32")]
+        + [At(f"{energy}.{m}") for m in ("thesis", "datasheet")]
     )
-    snr = Table(
-        "Position SNR of the twin vs float64 closed form, beside the thesis's 2^M",
-        [
-            "bits",
-            "SNR median",
-            "SNR min",
-            "2^M (thesis)",
-            "max error (m)",
-            "overflows",
-            "straight share",
-        ],
-        [
-            [
-                int(w),
-                b["snr_median"],
-                b["snr_min"],
-                o["snr_thesis_by_bits"][w],
-                b["max_error_m"],
-                b["overflows"],
-                b["straight_share"],
-            ]
-            for w, b in o["by_bits"].items()
-        ],
-    )
-    energy = Table(
-        "Energy per odometry step by word length (arc branch; mean over the commands' branches)",
-        [
-            "bits",
-            "ops",
+    return Row(label, *[At(f"{ops}.{k}", missing=0) for k in KINDS], *costs, base="odometry")
+
+
+OPS_TABLE = TableSpec(
+    "Odometry step (4.2), {odometry.reference_bits}-bit twin (arc branch) vs the thesis count",
+    tuple(
+        Column(c)
+        for c in (
+            "count",
+            *KINDS,
+            "cycles 5/op",
             "cycles MSP430+MPY32",
             "E thesis (J)",
             "E datasheet (J)",
-            "E datasheet, no MPY (J)",
-            "E datasheet, mean (J)",
-        ],
-        [
-            [
-                int(w),
-                sum(b["ops_arc"].values()),
-                b["cycles_arc"]["msp430_mpy32"],
-                b["energy_j_arc"]["thesis"],
-                b["energy_j_arc"]["datasheet"],
-                b["energy_j_arc"]["datasheet_no_mpy"],
-                b["energy_j_mean"]["datasheet"],
-            ]
-            for w, b in o["by_bits"].items()
-        ],
-    )
-    f = d["functions"]
-    funcs = Table(
-        "Fixed-point functions: worst error against float64 (LSBs of the result)",
-        ["bits", "sin/cos Taylor", "sin/cos CORDIC", "division", "square root"],
-        [
-            [
-                int(w),
-                r["sin_cos_taylor"]["max_lsb"],
-                r["sin_cos_cordic"]["max_lsb"],
-                r["div"]["max_lsb"],
-                r["sqrt"]["max_lsb"],
-            ]
-            for w, r in f.items()
-        ],
-    )
-    return [ops, snr, energy, funcs]
+        )
+    ),
+    (
+        _ops_row("thesis (5.4.1)", "ops_thesis", "cycles_thesis_count", "energy_j_thesis_count"),
+        _ops_row("measured, sin_cos as a call", "ops_inline"),
+        _ops_row("measured, all operations", "ops", "cycles", "energy_j"),
+    ),
+)
+BITS = Column("bits", "@", fmt=int)  # word lengths: int keys in memory, strings in JSON
+SNR_TABLE = TableSpec(
+    "Position SNR of the twin vs float64 closed form, beside the thesis's 2^M",
+    (
+        BITS,
+        Column("SNR median", "snr_median"),
+        Column("SNR min", "snr_min"),
+        Column("2^M (thesis)", ("@", "/odometry.snr_thesis_by_bits"), fmt=lambda w, by: by[w]),
+        Column("max error (m)", "max_error_m"),
+        Column("overflows", "overflows"),
+        Column("straight share", "straight_share"),
+    ),
+    (Each("odometry.by_bits"),),
+)
+ENERGY_TABLE = TableSpec(
+    "Energy per odometry step by word length (arc branch; mean over the commands' branches)",
+    (
+        BITS,
+        Column("ops", "ops_arc", fmt=lambda ops: sum(ops.values())),
+        Column("cycles MSP430+MPY32", "cycles_arc.msp430_mpy32"),
+        Column("E thesis (J)", "energy_j_arc.thesis"),
+        Column("E datasheet (J)", "energy_j_arc.datasheet"),
+        Column("E datasheet, no MPY (J)", "energy_j_arc.datasheet_no_mpy"),
+        Column("E datasheet, mean (J)", "energy_j_mean.datasheet"),
+    ),
+    (Each("odometry.by_bits"),),
+)
+FUNCTIONS_TABLE = TableSpec(
+    "Fixed-point functions: worst error against float64 (LSBs of the result)",
+    (
+        BITS,
+        Column("sin/cos Taylor", "sin_cos_taylor.max_lsb"),
+        Column("sin/cos CORDIC", "sin_cos_cordic.max_lsb"),
+        Column("division", "div.max_lsb"),
+        Column("square root", "sqrt.max_lsb"),
+    ),
+    (Each("functions"),),
+)
+
+
+def _tables(d):
+    return render([OPS_TABLE, SNR_TABLE, ENERGY_TABLE, FUNCTIONS_TABLE], d)
 
 
 def _plot_snr(path, d):
@@ -317,7 +297,8 @@ def _plot_snr(path, d):
     ax.legend(fontsize=8)
     for name, style in (("thesis", "s--"), ("datasheet", "o-"), ("datasheet_no_mpy", "^:")):
         ax2.semilogy(words, [r["energy_j_arc"][name] * 1e9 for r in b], style, label=name)
-    ax2.axhline(o["energy_j_thesis_count"]["thesis"] * 1e9, color="k", lw=0.8, label="thesis 36 nJ")
+    thesis_nj = o["energy_j_thesis_count"]["thesis"] * 1e9
+    ax2.axhline(thesis_nj, color="k", lw=0.8, label=f"thesis count, {thesis_nj:.0f} nJ")
     ax2.set_xlabel("word length M (bits)")
     ax2.set_ylabel("energy per step (nJ)")
     ax2.set_title("Energy per odometry step (arc branch)")
