@@ -32,9 +32,10 @@ from analog.spice import (
     predict,
     simulate,
 )
-from benches._report import BenchOutput, Table
+from benches import published
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 
-THESIS_MODEL_ERROR = {"rms_rel": 0.03, "max_rel": 0.05}  # 6.3.2, sine shaper vs PSPICE
+THESIS_MODEL_ERROR = published.SHAPER_MODEL_ERROR.value  # sine shaper model vs PSPICE
 FIRST_ORDER = ("i_bias_a", "kappa", "v_offset_v", "i_sink_a")  # no kappa(V), no Early
 PAIR_V_MINUS = 2.0
 
@@ -144,10 +145,8 @@ def case(name, block, options, v_minus, config):
 
 def skipped(reason):
     """The bench's output when it cannot run."""
-    return BenchOutput(
-        data={"skipped": True, "reason": reason},
-        tables=[Table("SPICE round trip", ["status"], [[f"skipped: {reason}"]])],
-    )
+    data = {"skipped": True, "reason": reason}
+    return BenchOutput(data=data, tables=render([SKIPPED_TABLE], data))
 
 
 def run(config: Config) -> BenchOutput:
@@ -165,7 +164,7 @@ def run(config: Config) -> BenchOutput:
                 shaper = with_pair(models[name]["before"], pair)
                 errors = model_errors(shaper, models[name]["sweep"])
                 data[name]["from_pair_fit"] = _errors(errors)
-    data["thesis_model_error_sine_shaper"] = THESIS_MODEL_ERROR
+    data["thesis_model_error_sine_shaper"] = dict(THESIS_MODEL_ERROR)
     data["model_card"] = MODEL_CARD.name
     log = next(iter(models.values()))["sweep"].log
     version = re.search(r"ngspice-(\S+) done", log)
@@ -174,77 +173,88 @@ def run(config: Config) -> BenchOutput:
     return BenchOutput(data={"skipped": False, **data}, tables=_tables(data), figures=figures)
 
 
-def _tables(d):
-    rows = []
-    for name, c in d.items():
-        if not isinstance(c, dict) or "before" not in c:
-            continue
-        first = c.get("after_first_order", {})
-        rows.append(
-            [
-                name,
-                c["points"],
-                c["before"]["rms_rel"],
-                c["before"]["max_rel"],
-                first.get("rms_rel"),
-                c["after"]["rms_rel"],
-                c["after"]["max_rel"],
-                c["converged"],
-            ]
-        )
-        if "from_pair_fit" in c:
-            p = c["from_pair_fit"]
-            rows.append(
-                [
-                    f"{name}, pairs from the pair fit",
-                    "",
-                    None,
-                    None,
-                    None,
-                    p["rms_rel"],
-                    p["max_rel"],
-                    "",
-                ]
-            )
-    rows.append(["sine shaper, thesis (PSPICE, 6.3.2)", "", 0.03, 0.05, None, None, None, ""])
-    main = Table(
-        "Behavioural model vs transistor-level ngspice (fractions of full scale)",
-        [
-            "block",
-            "points",
-            "RMS before",
-            "max before",
-            "RMS after (no kappa(V), Early)",
-            "RMS after",
-            "max after",
-            "converged",
-        ],
-        rows,
-    )
-    param_rows = []
-    for name, c in d.items():
-        if not isinstance(c, dict) or "params" not in c:
-            continue
-        p = c["params"]
-        for key in ("i_bias_a", "kappa", "i_x_a", "kappa_core"):
-            if key in p:
-                before = c["params_before"].get(key)
-                param_rows.append([name, key, _fmt(before), _fmt(p[key])])
-        if "tail_node_max_v" in c:
-            param_rows.append([name, "highest tail node (V), V_DD = 5", "", c["tail_node_max_v"]])
-    params = Table(
-        "Fitted parameters (design -> fitted)",
-        ["block", "parameter", "design", "fitted"],
-        param_rows,
-    )
-    return [main, params]
-
-
 def _fmt(value):
     if value is None:
         return ""
     values = np.atleast_1d(np.asarray(value, dtype=float))
     return " ".join(f"{v:.4g}" for v in values)
+
+
+MAIN_TABLE = TableSpec(
+    "Behavioural model vs transistor-level ngspice (fractions of full scale)",
+    (
+        Column("block", "@"),
+        Column("points", "points"),
+        Column("RMS before", "before.rms_rel"),
+        Column("max before", "before.max_rel"),
+        Column("RMS after (no kappa(V), Early)", "after_first_order.rms_rel", missing=None),
+        Column("RMS after", "after.rms_rel"),
+        Column("max after", "after.max_rel"),
+        Column("converged", "converged"),
+    ),
+    (
+        Each(
+            "",
+            Row(),
+            Row(
+                "{@}, pairs from the pair fit",
+                "",
+                None,
+                None,
+                None,
+                At("from_pair_fit.rms_rel"),
+                At("from_pair_fit.max_rel"),
+                "",
+                when="from_pair_fit",
+            ),
+            where="before",
+        ),
+        Row(
+            "sine shaper, thesis (PSPICE, 6.3.2)",
+            "",
+            At("rms_rel"),
+            At("max_rel"),
+            None,
+            None,
+            None,
+            "",
+            base="thesis_model_error_sine_shaper",
+        ),
+    ),
+)
+FITTED = ("i_bias_a", "kappa", "i_x_a", "kappa_core")  # the parameters shown, where fitted
+PARAMS_TABLE = TableSpec(
+    "Fitted parameters (design -> fitted)",
+    (Column("block"), Column("parameter"), Column("design"), Column("fitted")),
+    (
+        Each(
+            "",
+            *[
+                Row(
+                    "{@}",
+                    key,
+                    At(f"params_before.{key}", fmt=_fmt, missing=""),
+                    At(f"params.{key}", fmt=_fmt),
+                    when=f"params.{key}",
+                )
+                for key in FITTED
+            ],
+            Row(
+                "{@}",
+                f"highest tail node (V), V_DD = {published.SUPPLY_V.value:g}",
+                "",
+                At("tail_node_max_v"),
+                when="tail_node_max_v",
+            ),
+            where="params",
+        ),
+    ),
+)
+SKIPPED_TABLE = TableSpec("SPICE round trip", (Column("status"),), (Row("skipped: {reason}"),))
+
+
+def _tables(d):
+    return render([MAIN_TABLE, PARAMS_TABLE], d)
 
 
 def _plot_case(path, name, m):
