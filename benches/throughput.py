@@ -16,6 +16,7 @@ them before JAX starts.
 
 import argparse
 import json
+import operator
 import os
 import resource
 import subprocess
@@ -32,7 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benches._machine import exclusive
-from benches._report import BenchOutput, Table
+from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from system import AnalogOdometer, odometry_closed_form
 from system._montecarlo import (
     command_sequences,
@@ -519,89 +520,63 @@ def _run(config, probe):
     return data, odometer
 
 
-def _sweep_table(title, rows, scipy):
-    return Table(
-        title,
-        [
-            "instances",
-            "steps",
-            "compile (s)",
-            "first call (s)",
-            "run (s)",
-            "instance-steps/s",
-            "x scipy",
-        ],
-        [
-            [
-                r["instances"],
-                r["steps"],
-                r["compile_s"],
-                r["first_call_s"],
-                r["run_s"],
-                r["instance_steps_per_s"],
-                r["instance_steps_per_s"] / scipy,
-            ]
-            for r in rows
-        ],
-    )
+_SWEEP_COLUMNS = (
+    Column("instances", "instances"),
+    Column("steps", "steps"),
+    Column("compile (s)", "compile_s"),
+    Column("first call (s)", "first_call_s"),
+    Column("run (s)", "run_s"),
+    Column("instance-steps/s", "instance_steps_per_s"),
+    Column(
+        "x scipy", ("instance_steps_per_s", "/scipy_instance_steps_per_s"), fmt=operator.truediv
+    ),
+)
+INSTANCES_TABLE = TableSpec(
+    "Monte Carlo cost vs instances (mismatched dies, noise on; "
+    "a step is {substeps_per_step} substeps)",
+    _SWEEP_COLUMNS,
+    (Each("by_instances"),),
+)
+STEPS_TABLE = TableSpec("Monte Carlo cost vs steps", _SWEEP_COLUMNS, (Each("by_steps"),))
+COST_TABLE = TableSpec(
+    "JAX against scipy, gradient against forward",
+    (Column("quantity"), Column("value")),
+    (
+        Row("instance-steps/s, JAX (best of the instance sweep)", At("instance_steps_per_s")),
+        Row(
+            "instance-steps/s, scipy solve_ivp ({scipy.sequences} x {scipy.steps})",
+            At("scipy_instance_steps_per_s"),
+        ),
+        Row("ratio JAX / scipy", At("ratio_vs_scipy")),
+        Row("forward s (one die, {grad.steps} steps)", At("grad.forward_s")),
+        Row("gradient s (every parameter)", At("grad.grad_s")),
+        Row("gradient / forward, one die", At("grad.grad_over_forward")),
+        Row(
+            "gradient / forward, {grad_batched.dies} dies x {grad_batched.sequences} sequences "
+            "(target <= 3)",
+            At("grad_batched.grad_over_forward"),
+        ),
+        Row("compile s, forward", At("grad.forward_compile_s")),
+        Row("compile s, gradient", At("grad.grad_compile_s")),
+        Row("compile phase s ({compile_workers} at once, wall)", At("compile_phase_s")),
+    ),
+)
+SHARDED_TABLE = TableSpec(
+    "Sharded Monte Carlo, {sharded.instances} dies x {sharded.steps} steps (forced host devices)",
+    (
+        Column("devices seen", "devices_seen"),
+        Column("1 device (inst-steps/s)", "one_device.instance_steps_per_s"),
+        Column("all devices", "all_devices.instance_steps_per_s"),
+        Column("speed-up", "speedup"),
+        Column("max |diff|", "max_abs_diff"),
+    ),
+    (Row(base="sharded"),),
+    when="sharded.instances",  # the probe ran (configs may leave it out)
+)
 
 
 def _tables(d):
-    scipy, g, s, b = d["scipy_instance_steps_per_s"], d["grad"], d["scipy"], d["grad_batched"]
-    tables = [
-        _sweep_table(
-            "Monte Carlo cost vs instances (mismatched dies, noise on; "
-            f"a step is {d['substeps_per_step']} substeps)",
-            d["by_instances"].values(),
-            scipy,
-        ),
-        _sweep_table("Monte Carlo cost vs steps", d["by_steps"].values(), scipy),
-        Table(
-            "JAX against scipy, gradient against forward",
-            ["quantity", "value"],
-            [
-                ["instance-steps/s, JAX (best of the instance sweep)", d["instance_steps_per_s"]],
-                [f"instance-steps/s, scipy solve_ivp ({s['sequences']} x {s['steps']})", scipy],
-                ["ratio JAX / scipy", d["ratio_vs_scipy"]],
-                [f"forward s (one die, {g['steps']} steps)", g["forward_s"]],
-                ["gradient s (every parameter)", g["grad_s"]],
-                ["gradient / forward, one die", g["grad_over_forward"]],
-                [
-                    f"gradient / forward, {b['dies']} dies x {b['sequences']} sequences "
-                    "(target <= 3)",
-                    b["grad_over_forward"],
-                ],
-                ["compile s, forward", g["forward_compile_s"]],
-                ["compile s, gradient", g["grad_compile_s"]],
-                [f"compile phase s ({d['compile_workers']} at once, wall)", d["compile_phase_s"]],
-            ],
-        ),
-    ]
-    sh = d["sharded"]
-    if sh is not None:
-        tables.append(
-            Table(
-                f"Sharded Monte Carlo, {sh['instances']} dies x {sh['steps']} steps "
-                "(forced host devices)",
-                [
-                    "devices seen",
-                    "1 device (inst-steps/s)",
-                    "all devices",
-                    "speed-up",
-                    "max |diff|",
-                ],
-                [
-                    [
-                        sh["devices_seen"],
-                        sh["one_device"]["instance_steps_per_s"],
-                        sh["all_devices"]["instance_steps_per_s"],
-                        sh["speedup"],
-                        sh["max_abs_diff"],
-                    ]
-                ],
-            )
-        )
-    return tables
+    return render([INSTANCES_TABLE, STEPS_TABLE, COST_TABLE, SHARDED_TABLE], d)
 
 
 def _plot(path, d):
