@@ -2,6 +2,14 @@
 
 A bench module defines ``Config`` (with ``quick()`` and ``full()``) and
 ``run(config) -> BenchOutput``; it returns plain data and never writes files itself.
+
+Its tables are declared, not built: a :class:`TableSpec` lists (label, JSON path, format)
+:class:`Column` s and where the rows come from (a :class:`Row` at a path, or :class:`Each`
+entry of a dict), and renders a :class:`Table` from the data the bench writes as JSON
+(the numbers a person reads are the ones a script reads)::
+
+    TableSpec("SNR vs area", (Column("area factor", "@"), Column("p50", "snr.p50")),
+              (Each("by_area_factor"),))
 """
 
 import json
@@ -158,7 +166,7 @@ class _Scope:
         return True
 
     def under(self, path):
-        """The scope of the data at ``path`` (same key)."""
+        """The scope of the data at ``path`` (in the same entries)."""
         if not path:
             return self
         where = path[1:] if path.startswith("/") else ".".join(p for p in (self.where, path) if p)
