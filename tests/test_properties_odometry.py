@@ -18,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import digital
+import robot
 import system
 
 K = 4  # commands per run
@@ -54,15 +55,15 @@ def test_closed_form_is_equivariant_under_rigid_motions(u, c, dt, pose0):
     """Any motor map, hold time and start pose. Positions reach ~17 m and angles ~50 rad:
     each step's rounding is a few ulps of those (~1e-14), over 8 steps well below 1e-12."""
     c = np.reshape(c, (2, 2))
-    moved = system.odometry_closed_form(u, c=c, dt=dt, pose0=pose0)
-    origin = system.odometry_closed_form(u, c=c, dt=dt)
+    moved = robot.odometry_closed_form(u, c=c, dt=dt, pose0=pose0)
+    origin = robot.odometry_closed_form(u, c=c, dt=dt)
     assert_close(moved, rigid(pose0, origin), rtol=0, atol=1e-12)
 
 
 # -- the analog computer ----------------------------------------------------------------------
 
 ODOMETER = system.AnalogOdometer.thesis()
-simulate = eqx.filter_jit(lambda odo, u, pose0: odo.simulate(u, DT, pose0=pose0))
+simulate = eqx.filter_jit(lambda odo, u, pose0: odo.run(u, DT, pose0=pose0))
 
 
 def direction_error(odo, n=4001):
@@ -137,7 +138,7 @@ def test_analog_computer_is_rotation_invariant_to_its_shapers_accuracy(u, pose0)
     want = rigid(pose0, origin.pose)
     got = np.asarray(moved.pose)
     assert_close(got[:, 2], want[:, 2], rtol=0, atol=1e-12)
-    speed = np.abs(np.asarray(digital.motor_map(u, np.asarray(ODOMETER.motor_map()))[:, 0]))
+    speed = np.abs(np.asarray(robot.body_velocities(u, np.asarray(ODOMETER.motor_map()))[:, 0]))
     path = np.concatenate([[0.0], np.cumsum(speed * DT)])
     miss = np.hypot(*(got[:, :2] - want[:, :2]).T)
     assert np.all(miss <= 2 * EPSILON * path + 1e-9), (miss, 2 * EPSILON * path)
