@@ -3,9 +3,15 @@
 import jax
 import numpy as np
 import pytest
+from hypothesis import settings
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_dtype_promotion", "strict")
+
+# Property tests draw the same examples on every run (a failure reproduces, CI cannot turn
+# red by chance) and keep no example database in the tree.
+settings.register_profile("keplr", derandomize=True, database=None, deadline=None)
+settings.load_profile("keplr")
 
 SEED = 20261212
 

@@ -332,8 +332,17 @@ def test_mul_matches_apytypes_and_commutes(case, rounding, overflow):
     fa, ra, fb, rb, out = case
     a, b = fixed(ra, fa), fixed(rb, fb)
     got = digital.mul(a, b, out, rounding=rounding, overflow=overflow)
-    want = apy_cast(to_apy(ra, fa) * to_apy(rb, fb), out, rounding, overflow)
+    # The exact oracle: the product of Python integers, rounded and fitted exactly.
+    scale = Fraction(1 << out.frac, 1 << (fa.frac + fb.frac))
+    exact = [fit(round_exact(x * y * scale, rounding), out, overflow) for x, y in zip(ra, rb)]
+    want = ([r for r, _ in exact], [f for _, f in exact])
     assert_matches(got, want, f"{fa} * {fb} -> {out}")
+    # apytypes too, where its cast stays within 64 bits: a wide product cast to more
+    # fraction bits than it has overflows inside apytypes (sQ30.0 * sQ30.0 -> sQ2.6
+    # saturates a positive 1.4e17 to -2), so it is no oracle there.
+    if fa.word + fb.word + max(0, out.frac - fa.frac - fb.frac) <= 64:
+        apy_want = apy_cast(to_apy(ra, fa) * to_apy(rb, fb), out, rounding, overflow)
+        assert_matches(got, apy_want, f"{fa} * {fb} -> {out} (apytypes)")
     swapped = digital.mul(b, a, out, rounding=rounding, overflow=overflow)
     assert_matches(swapped, want, "mul commutes")
 

@@ -55,8 +55,8 @@ def test_closed_form_is_equivariant_under_rigid_motions(u, c, dt, pose0):
     """Any motor map, hold time and start pose. Positions reach ~17 m and angles ~50 rad:
     each step's rounding is a few ulps of those (~1e-14), over 8 steps well below 1e-12."""
     c = np.reshape(c, (2, 2))
-    moved = robot.odometry_closed_form(u, c=c, dt=dt, pose0=pose0)
-    origin = robot.odometry_closed_form(u, c=c, dt=dt)
+    moved = robot.odometry_closed_form(u, motor_map=c, dt=dt, pose0=pose0)
+    origin = robot.odometry_closed_form(u, motor_map=c, dt=dt)
     assert_close(moved, rigid(pose0, origin), rtol=0, atol=1e-12)
 
 
@@ -147,7 +147,7 @@ def test_analog_computer_is_rotation_invariant_to_its_shapers_accuracy(u, pose0)
 # -- the fixed-point twin ---------------------------------------------------------------------
 
 TWIN = digital.FixedPointOdometer.thesis(16)  # x, y in sQ4.12 (|x| < 8 m), theta sQ4.12
-run_twin = eqx.filter_jit(lambda odo, u, pose0: odo.run(u, pose0))
+run_twin = eqx.filter_jit(lambda odo, u, pose0: odo.run(u, odo.dt, pose0=pose0))
 
 
 @SETTINGS
@@ -167,10 +167,10 @@ def test_fixed_point_twin_translates_and_turns_exactly(u, pose0):
     here = run_twin(TWIN, u, jnp.array([0.0, 0.0, pose0[2]]))
     straight = run_twin(TWIN, u, jnp.array([pose0[0], pose0[1], 0.0]))
     for run in (moved, here, straight):
-        assert int(jnp.sum(run.overflows)) == 0
+        assert int(run.overflowed) == 0
     x0, y0 = (float(digital.quantize(p, f.pos, **q).value) for p in pose0[:2])
     th0 = float(digital.quantize(pose0[2], f.theta, **q).value)
-    t, t_here, t_straight = (np.asarray(r.trajectory) for r in (moved, here, straight))
+    t, t_here, t_straight = (np.asarray(r.pose) for r in (moved, here, straight))
     assert np.array_equal(t[:, :2], t_here[:, :2] + [x0, y0])
     assert np.array_equal(t[:, 2], t_here[:, 2])
     assert np.array_equal(t[:, 2], t_straight[:, 2] + th0)
