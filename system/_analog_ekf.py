@@ -45,6 +45,7 @@ from analog._block import field_array
 from analog._checks import check_positive_finite, concrete
 from robot import AbstractRangeFilter, EKFResult, check_run, pack_covariance, unpack_covariance
 from system._calibration import trim_die
+from system._composite import Composite
 from system._covariance_computer import CovarianceComputer
 from system._odometer import AnalogOdometer, substep_windows
 
@@ -75,7 +76,7 @@ class AnalogDiagnostics(NamedTuple):
     clipped: jax.Array  # conversions beyond their channel's range
 
 
-class AnalogEKF(AbstractRangeFilter):
+class AnalogEKF(Composite, AbstractRangeFilter):
     """The mixed-signal hybrid EKF; its parameters are its blocks' parameters.
 
     Attributes:
@@ -178,21 +179,6 @@ class AnalogEKF(AbstractRangeFilter):
             min_range=min_range,
         )
 
-    def replace(self, **changes):
-        """A copy with fields replaced (validated like a new filter)."""
-        fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
-        return type(self)(**{**fields, **changes})
-
-    def mismatch(self, key, process=None):
-        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
-        return analog.mismatch(key, self, process)
-
-    def mismatch_from(self, normals, process):
-        """A die: the odometer's, then the covariance computer's blocks (Pelgrom)."""
-        odometer = self.odometer.mismatch_from(normals, process)
-        covariance = self.covariance.mismatch_from(normals, process)
-        return eqx.tree_at(lambda f: (f.odometer, f.covariance), self, (odometer, covariance))
-
     def trim(self, nominal=None):
         """A die after a per-chip calibration, each step a measurement a designer would do:
 
@@ -211,18 +197,6 @@ class AnalogEKF(AbstractRangeFilter):
         return eqx.tree_at(lambda f: f.odometer, out, trim_die(out.odometer, nominal.odometer))
 
     # -- energy ---------------------------------------------------------------------------
-
-    def bias_currents(self):
-        """Every bias current of the analog part (odometer, then covariance computer), A."""
-        return jnp.concatenate([self.odometer.bias_currents(), self.covariance.bias_currents()])
-
-    def bias_current_table(self):
-        """Block name -> number of bias currents."""
-        table = {f"odometer.{n}": c for n, c in self.odometer.bias_current_table().items()}
-        for n, b in self.covariance.blocks.items():
-            table[f"covariance.{n}"] = int(b.bias_currents().size)
-        table["covariance.i_q33"] = 1
-        return table
 
     def operation_time(self):
         """Circuit seconds of operation per command, dt / tau_scale (power-gated between)."""

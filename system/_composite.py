@@ -22,8 +22,8 @@ class Composite(analog.Block):
     - ``_block_names()``: which fields are blocks, in the order mismatch is dealt (default:
       every block-valued field in declaration order);
     - ``_cellwise()``: the blocks that are n parallel cells with their own devices;
-    - ``_own_bias_currents()`` / ``_own_mismatch(normals, process)``: the composite's own
-      parameters that draw supply current or mismatch (default: none).
+    - ``_own_bias_currents()`` (name -> currents, A) / ``_own_mismatch(normals, process)``:
+      the composite's own parameters that draw supply current or mismatch (default: none).
     """
 
     def _block_names(self):
@@ -37,7 +37,7 @@ class Composite(analog.Block):
         return frozenset()
 
     def _own_bias_currents(self):
-        return jnp.zeros(0)
+        return {}
 
     def _own_mismatch(self, normals, process):
         return self
@@ -50,11 +50,20 @@ class Composite(analog.Block):
     def bias_currents(self):
         """Every bias current of every block (then the composite's own), flat, A."""
         parts = [b.bias_currents() for b in self.blocks.values()]
-        return jnp.concatenate([*(jnp.ravel(p) for p in parts), self._own_bias_currents()])
+        parts += list(self._own_bias_currents().values())
+        return jnp.concatenate([jnp.ravel(p) for p in parts])
 
     def bias_current_table(self):
-        """Block name -> number of bias currents it draws."""
-        return {n: int(jnp.size(b.bias_currents())) for n, b in self.blocks.items()}
+        """Block name -> number of bias currents it draws (``outer.inner`` for a block of a
+        nested composite), then the composite's own."""
+        table = {}
+        for name, block in self.blocks.items():
+            if isinstance(block, Composite):
+                table |= {f"{name}.{n}": c for n, c in block.bias_current_table().items()}
+            else:
+                table[name] = int(jnp.size(block.bias_currents()))
+        table |= {n: int(jnp.size(c)) for n, c in self._own_bias_currents().items()}
+        return table
 
     def mismatch(self, key, process=None):
         """A die drawn from ``key`` in one random draw (see :meth:`mismatch_from`)."""

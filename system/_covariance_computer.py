@@ -8,9 +8,13 @@ capacitor nodes, V_ij = v_zero_ij + a_ij P_ij, and integrate Pdot = A P + P A' +
 
 (s, c = sin, cos theta; M = C Sigma_motor C'). The blocks, all from :mod:`analog`:
 
+The wiring is :data:`NETLIST` (a :class:`system.Netlist` of vector signals: ``v_p`` the
+six node voltages, taps select components), held as the computer's ``netlist`` field:
+
 - A: its only nonzero entries, A13 = -v s and A23 = v c, are the odometer's own multiplier
   currents i_ydot and i_xdot, copied by ``fanout`` mirrors to six Gilbert multipliers
-  (``mult_ap``: the six products {vs, vc} x {Pxt, Pyt, Ptt}, each used once).
+  (``mult_ap``: the six products {vs, vc} x {Pxt, Pyt, Ptt}, each used once; a junction
+  sums them into the nodes' A P currents).
 - The P entries that A multiplies (Pxt, Pyt, Ptt) become currents in ``transconductor``,
   three degenerated differential pairs against reference voltages ``v_ref_gm``.
 - Q = B M B': B's entries are the shapers' cos and sin, so c^2, s c, s^2 are three more
@@ -48,12 +52,63 @@ import analog
 from analog import CapacitorIntegrator, DiffPair, GilbertMultiplier, ScaledSum, fitting_error
 from analog._block import field_array
 from analog._checks import check_finite, check_positive_finite, check_shape, concrete
+from system._composite import Composite
+from system._netlist import Bundle, Connection, Junction, Netlist, Node, tap
 
 ENTRIES = ("xx", "xy", "xt", "yy", "yt", "tt")
 DIAGONAL = np.array([True, False, False, True, False, True])
-GM_READ = (2, 4, 5)  # entries a transconductor reads (xt, yt, tt)
-# Product k of mult_ap: (trig signal, gm channel), trig 0 = i_xdot (v c), 1 = i_ydot (v s).
-AP_PRODUCTS = ((1, 0), (0, 0), (1, 1), (1, 2), (0, 1), (0, 2))
+
+# Signal flow of (7.1) on the six entries (xx, xy, xt, yy, yt, tt), evaluated in order.
+NETLIST = Netlist(
+    inputs=("i_cos", "i_sin", "i_xdot", "i_ydot"),  # the odometer's currents
+    parameters=("v_ref_gm", "i_q33"),
+    nodes=(Node("v_p", "nodes", "i_node"),),
+    entries=(
+        # The entries A multiplies (xt, yt, tt) as currents.
+        Connection("i_gm", "transconductor", (tap("v_p", 2, 4, 5), "v_ref_gm")),
+        # A's entries v c (i_xdot) and v s (i_ydot), one mirrored copy per product.
+        Connection("i_trig", "fanout", ("i_xdot", "i_ydot")),
+        # Product k: copy k times its gm channel: vs Pxt, vc Pxt, vs Pyt, vs Ptt, vc Pyt, vc Ptt.
+        Connection(
+            "i_ap_cells", "mult_ap", ("i_trig", tap("i_gm", 0, 0, 1, 2, 1, 2)), cellwise=True
+        ),
+        # Each node's A P current: xx vs Pxt; xy vc Pxt - vs Pyt; xt vs Ptt; yy vc Pyt;
+        # yt vc Ptt; tt none (A is nilpotent: Ptt' has no A P term).
+        Junction(
+            "i_ap",
+            "i_ap_cells",
+            (
+                (1, 0, 0, 0, 0, 0),
+                (0, 1, -1, 0, 0, 0),
+                (0, 0, 0, 1, 0, 0),
+                (0, 0, 0, 0, 1, 0),
+                (0, 0, 0, 0, 0, 1),
+                (0, 0, 0, 0, 0, 0),
+            ),
+        ),
+        # Q = B M B': c^2, s c, s^2 from three multipliers; c and s are the shapers' own.
+        Bundle("i_q_in1", ("i_cos", "i_sin", "i_sin")),
+        Bundle("i_q_in2", ("i_cos", "i_cos", "i_sin")),
+        Connection("i_q_cells", "mult_q", ("i_q_in1", "i_q_in2"), cellwise=True),
+        Bundle(
+            "i_q",
+            (
+                tap("i_q_cells", 0),
+                tap("i_q_cells", 1),
+                "i_cos",
+                tap("i_q_cells", 2),
+                "i_sin",
+                "i_q33",
+            ),
+        ),
+        # Per node, the mirror pair scaling the A P and the Q current into it.
+        Connection("i_node", "node_in", ("i_ap", "i_q")),
+    ),
+)
+GM_READ = NETLIST.connection("i_gm").inputs[0].index  # entries a transconductor reads
+# Which of A's entries (0: i_xdot = v c, 1: i_ydot = v s) the fanout copies for product k:
+# the one-hot rows of its mirror ratios.
+AP_TRIG = (1, 0, 1, 1, 0, 0)
 AP_COEFFICIENT = np.array([-2.0, 1.0, -1.0, 2.0, 1.0, 0.0])  # of the entry's A P term
 DEVICE_M = 20e-6  # W = L of the covariance computer's matched devices (offsets ~ 1 mV)
 SIMPSON = np.array([1.0, 4.0, 1.0]) / 6.0
@@ -75,7 +130,7 @@ def full_scale(p_pos, p_theta):
     return jnp.stack([pp, pp, cross, pp, cross, pt])
 
 
-class CovarianceComputer(eqx.Module):
+class CovarianceComputer(Composite):
     """Six capacitor nodes integrating (7.1); parameters are its blocks' parameters.
 
     Attributes:
@@ -90,6 +145,7 @@ class CovarianceComputer(eqx.Module):
         v_zero: node voltage at P_ij = 0, V (6,).
         volts_per_unit: a_ij, V per unit of P_ij (6,).
         p_full_scale: the design full scale of each entry (6,); the converters' ranges.
+        netlist: static; the wiring (:data:`NETLIST`).
 
     >>> import numpy as np
     >>> from system import AnalogOdometer
@@ -111,6 +167,7 @@ class CovarianceComputer(eqx.Module):
     v_zero: jax.Array = field_array(default=2.5)
     volts_per_unit: jax.Array = field_array(default=1.0)
     p_full_scale: jax.Array = field_array(default=1.0)
+    netlist: Netlist = eqx.field(static=True, default=NETLIST)
 
     def __check_init__(self):
         for name in ("v_zero", "volts_per_unit", "p_full_scale"):
@@ -197,7 +254,7 @@ class CovarianceComputer(eqx.Module):
         q_ratio[5] = 1.0
         node_ratio = np.stack([AP_COEFFICIENT, q_ratio], axis=-1)
         fan_ratio = np.zeros((6, 2))
-        fan_ratio[np.arange(6), [t for t, _ in AP_PRODUCTS]] = 1.0
+        fan_ratio[np.arange(6), list(AP_TRIG)] = 1.0
         return cls(
             fanout=ScaledSum(ratio=fan_ratio, **size),
             transconductor=pair,
@@ -234,17 +291,10 @@ class CovarianceComputer(eqx.Module):
 
     def currents(self, v6, i_cos, i_sin, i_xdot, i_ydot):
         """Node currents (6,) in A at node voltages ``v6`` and the odometer's signals (A)."""
-        i_gm = self.transconductor(v6[jnp.array(GM_READ)], self.v_ref_gm)
-        trig = self.fanout(i_xdot, i_ydot)
-        gm_in = i_gm[jnp.array([g for _, g in AP_PRODUCTS])]
-        prod, sat_ap = _cells(self.mult_ap, trig, gm_in)
-        zero = jnp.zeros_like(prod[0])
-        ap = jnp.stack([prod[0], prod[1] - prod[2], prod[3], prod[4], prod[5], zero])
-        q_in = (jnp.stack([i_cos, i_sin, i_sin]), jnp.stack([i_cos, i_cos, i_sin]))
-        cc_sc_ss, sat_q = _cells(self.mult_q, *q_in)
-        q = jnp.stack([cc_sc_ss[0], cc_sc_ss[1], i_cos, cc_sc_ss[2], i_sin, self.i_q33 + zero])
-        saturated = jnp.any(sat_ap) | jnp.any(sat_q)
-        return self.node_in(ap, q), saturated
+        given = {"v_p": v6, "i_cos": i_cos, "i_sin": i_sin, "i_xdot": i_xdot, "i_ydot": i_ydot}
+        sig = self.netlist.evaluate(self, given)
+        node = self.netlist.nodes[0]
+        return sig[node.current], jnp.any(self.netlist.saturated(self, sig))
 
     def step(self, v6, signals, h, *, key=None, normal=None):
         """Advance the nodes ``h`` circuit seconds.
@@ -267,35 +317,17 @@ class CovarianceComputer(eqx.Module):
 
     # -- blocks ---------------------------------------------------------------------------
 
-    @property
-    def blocks(self):
-        names = ("fanout", "transconductor", "mult_ap", "mult_q", "node_in", "nodes")
-        return {n: getattr(self, n) for n in names}
+    def _cellwise(self):
+        return frozenset(e.block for e in self.netlist.entries if getattr(e, "cellwise", False))
 
-    def bias_currents(self):
-        """Every bias current, A: pair tails, multiplier common modes, amplifiers, i_q33."""
-        own = [b.bias_currents() for b in self.blocks.values()]
-        return jnp.concatenate([*own, jnp.ravel(self.i_q33)])
+    def _own_bias_currents(self):
+        return {"i_q33": self.i_q33}  # the Mww source
 
-    def mismatch(self, key, process=None):
-        """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
-        return analog.mismatch(key, self, process)
-
-    def mismatch_from(self, normals, process):
-        """A die: each block's own mismatch; the Mww source as a weak-inversion source."""
-        names = list(self.blocks)
-        drawn = []
-        for n in names:
-            block = getattr(self, n)
-            if n in ("mult_ap", "mult_q"):  # n cells, each its own devices
-                cells = block.i_x.shape[0]
-                drawn.append(normals.map(cells, lambda z, b: b.mismatch_from(z, process), block))
-            else:
-                drawn.append(block.mismatch_from(normals, process))
-        out = eqx.tree_at(lambda o: [getattr(o, n) for n in names], self, drawn)
+    def _own_mismatch(self, normals, process):
+        """The Mww source as a weak-inversion current source of the pairs' devices."""
         area = jnp.mean(self.transconductor.w_m * self.transconductor.l_m)
         factor = process.current_factor(normals, (), area, 0.7, analog.ROOM_TEMPERATURE)
-        return eqx.tree_at(lambda o: o.i_q33, out, self.i_q33 * factor)
+        return eqx.tree_at(lambda o: o.i_q33, self, self.i_q33 * factor)
 
     def trim(self):
         """Per-die calibration: each multiplier's output offset at zero input cancelled, each

@@ -26,7 +26,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Tap:
-    """Components ``index`` of the vector signal ``signal`` (a static selection)."""
+    """Components ``index`` of the vector signal ``signal`` (a static selection; one index
+    reads that component as a scalar signal, several as a vector)."""
 
     signal: str
     index: tuple[int, ...]
@@ -211,12 +212,10 @@ class Netlist:
             if not all(s in signals for s in e.sources):
                 continue
             args = [_read(signals, s) for s in e.inputs]
-            flag = (
-                jax.vmap(lambda b, *a: b.saturated(*a))(block, *args)
-                if e.cellwise
-                else (block.saturated(*args))
-            )
-            flags.append(jnp.any(flag, axis=-1) if e.cellwise else flag)
+            if e.cellwise:  # cell i on component i; any cell out of range flags the point
+                flags.append(jnp.any(_cellwise(type(block).saturated, block, args), axis=-1))
+            else:
+                flags.append(block.saturated(*args))
         if not flags:
             return jnp.zeros((), bool)
         return jnp.any(jnp.stack(jnp.broadcast_arrays(*flags)), axis=0)
@@ -224,7 +223,10 @@ class Netlist:
 
 def _read(signals, source):
     if isinstance(source, Tap):
-        return signals[source.signal][..., jnp.array(source.index)]
+        v = signals[source.signal]
+        if len(source.index) == 1:  # one component: a scalar signal, no axis
+            return v[..., source.index[0]]
+        return v[..., jnp.array(source.index)]
     return signals[source]
 
 
@@ -236,8 +238,13 @@ def _evaluate(entry, composite, signals):
         return signals[entry.source] @ jnp.asarray(entry.matrix, dtype=float).T
     block = getattr(composite, entry.block)
     args = [_read(signals, s) for s in entry.inputs]
-    if entry.cellwise:  # cell i of the block on component i of every input
-        return jax.vmap(lambda b, *a: b(*a), in_axes=(0, *([-1] * len(args))), out_axes=-1)(
-            block, *args
-        )
+    if entry.cellwise:
+        return _cellwise(type(block).__call__, block, args)
     return block(*args)
+
+
+def _cellwise(method, block, args):
+    """``method`` of cell i of ``block`` (leading axis) on component i (last axis) of every
+    input; the result's last axis is the cells'."""
+    in_axes = (0, *([-1] * len(args)))
+    return jax.vmap(method, in_axes=in_axes, out_axes=-1)(block, *args)

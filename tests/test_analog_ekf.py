@@ -208,10 +208,10 @@ def _cov_loss(f, n=16):
 
     def step(v6, j):
         th = 0.3 + 0.05 * (j + jnp.array([0.0, 0.5, 1.0]))
-        sig = odo.evaluate({"i_v": jnp.full(3, 50e-9), "v_theta": odo.sine.angle_map.voltage(th)})
-        return cov.step(
-            v6, tuple(sig[k] for k in ("i_cos", "i_sin", "i_xdot", "i_ydot")), h
-        ).v, None
+        lines = ("i_cos", "i_sin", "i_xdot", "i_ydot")
+        given = {"i_v": jnp.full(3, 50e-9), "v_theta": odo.sine.angle_map.voltage(th)}
+        sig = odo.evaluate(given, only=lines)
+        return cov.step(v6, tuple(sig[k] for k in lines), h).v, None
 
     v6, _ = jax.lax.scan(step, v6, jnp.arange(n, dtype=float))
     return jnp.sum(cov.entries(v6) ** 2)

@@ -104,7 +104,8 @@ def test_trimming_a_die_restores_its_nominal_motor_map_and_helps(odometer):
     one = jax.tree.map(lambda x: x[0], trimmed)
     duty = {"u_left": jnp.array([1.0, 0.0, -0.5]), "u_right": jnp.array([0.0, 1.0, 0.7])}
     for line in ("i_v", "i_omega"):  # the drive currents are the nominal ones again
-        assert_close(one.evaluate(duty)[line], odometer.evaluate(duty)[line], rtol=1e-9, atol=1e-20)
+        drive = one.evaluate(duty, only=(line,))[line]
+        assert_close(drive, odometer.evaluate(duty, only=(line,))[line], rtol=1e-9, atol=1e-20)
     raw = bench.snr_of(bench.monte_carlo(dies, u, 0.5, keys), refs)
     fixed = bench.snr_of(bench.monte_carlo(trimmed, u, 0.5, keys), refs)
     assert float(jnp.median(fixed)) > 1.5 * float(jnp.median(raw))
