@@ -12,8 +12,6 @@ import dataclasses
 import equinox as eqx
 import jax.numpy as jnp
 
-from analog._normals import draw_normals
-
 
 def field_array(**kwargs):
     """A parameter field stored as a float64 array (so ``grad`` and ``vmap`` reach it)."""
@@ -39,9 +37,14 @@ class Block(eqx.Module):
         coefficients. Composites pass one ``normals`` through all their blocks.
         """
 
-    def mismatch(self, key, process):
-        """A copy of the block with device mismatch drawn from ``key`` (one random draw)."""
-        return draw_normals(key, lambda normals: self.mismatch_from(normals, process))
+    def mismatch(self, process=None, *, key):
+        """A copy of the block with device mismatch drawn from ``key`` (one random draw).
+
+        ``process`` as in :func:`analog.mismatch` (:meth:`analog.Process.thesis` when omitted).
+        """
+        from analog._process import mismatch  # analog._process imports this module
+
+        return mismatch(key, self, process)
 
     def replace(self, **changes):
         """A copy with some parameters replaced (validated like a new block).

@@ -388,7 +388,7 @@ class CapacitorIntegrator(Block):
         """sqrt(kT/C) in V: the sampled noise a reset leaves on the node."""
         return jnp.sqrt(BOLTZMANN * self.temperature_k / self.c_farad)
 
-    def reset_noise(self, key):
+    def reset_noise(self, *, key):
         """One draw of the kT/C noise in V (shape of the block's fields)."""
         rms = self.ktc_noise_rms()
         return rms * jax.random.normal(key, jnp.shape(rms))

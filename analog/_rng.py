@@ -191,7 +191,7 @@ class ThermalNoiseRNG(Block):
         """rho = exp(-2 pi f_c T_s): correlation of successive noise samples (first order)."""
         return jnp.exp(-2.0 * jnp.pi * self.bandwidth_hz * self.sample_period_s)
 
-    def voltages(self, key, n):
+    def voltages(self, n, *, key):
         """n samples of the M amplified noise voltages at the comparators, (n, M) in V.
 
         Each source is a stationary AR(1) Gaussian sequence: z_0 ~ N(0, 1),
@@ -204,17 +204,17 @@ class ThermalNoiseRNG(Block):
         innovation = jnp.sqrt(-jnp.expm1(-2.0 * x))  # sqrt(1 - rho^2), accurate as rho -> 1
         return self.sigma_v() * _unit_ar1(key, n, self.n_bits, self.correlation(), innovation)
 
-    def bits(self, key, n):
+    def bits(self, n, *, key):
         """n samples of the M comparator outputs, (n, M) int32 0/1 (1: noise above V_os)."""
-        return (self.voltages(key, n) > self._offsets()).astype(jnp.int32)
+        return (self.voltages(n, key=key) > self._offsets()).astype(jnp.int32)
 
-    def sample(self, key, n):
+    def sample(self, n, *, key):
         """n DAC outputs, (n,) in A: the sum of the unit currents of the one-bits.
 
         Differentiable in ``dac_unit_a``; the bits themselves are discrete (zero gradient in
         the noise parameters: use :meth:`mean` and :meth:`variance` for those).
         """
-        return jnp.asarray(self.bits(key, n), dtype=float) @ self.dac_unit_a
+        return jnp.asarray(self.bits(n, key=key), dtype=float) @ self.dac_unit_a
 
     def mean(self):
         """Closed-form mean of the DAC output, sum(w_i p_i), in A."""
@@ -380,7 +380,7 @@ class AnalogShiftRegister(Block):
     def _per_stage(self, value):
         return jnp.broadcast_to(value, (self.n_stages,))
 
-    def _kt_over_c_factor(self, key, c_farad):
+    def _kt_over_c_factor(self, c_farad, *, key):
         """exp(kappa dV / U_T) for fresh kT/C draws dV on capacitors ``c_farad``."""
         dv = ktc_noise(key, c_farad, self.temperature_k)
         return jnp.exp(self.kappa * dv / thermal_voltage(self.temperature_k))
@@ -402,7 +402,7 @@ class AnalogShiftRegister(Block):
             * jnp.sqrt(BOLTZMANN * self.temperature_k * inv_c)
         )
 
-    def load(self, key, values):
+    def load(self, values, *, key):
         """Sample N currents (A, >= 0) into the stages in parallel, with kT/C noise.
 
         ``values[k]`` goes into stage k, read out k steps later.
@@ -414,10 +414,10 @@ class AnalogShiftRegister(Block):
             )
         check_nonnegative("values", values, "A (a weak-inversion memory stores I >= 0)")
         c = self._per_stage(self.c_hold_farad)
-        stored = jnp.asarray(values, dtype=float) * self._kt_over_c_factor(key, c)
+        stored = jnp.asarray(values, dtype=float) * self._kt_over_c_factor(c, key=key)
         return RegisterState(values=stored, step=jnp.asarray(0))
 
-    def shift(self, key, state):
+    def shift(self, state, *, key):
         """Read the output stage, then advance one step T: returns (output A, next state).
 
         Every value droops over the step it was held, exp(-r_s T), and moves from stage s to
@@ -427,23 +427,23 @@ class AnalogShiftRegister(Block):
         r = self._per_stage(self.droop_rate_per_s)
         c = self._per_stage(self.c_hold_farad)
         held = state.values[1:] * jnp.exp(-r[1:] * self.step_period_s)
-        moved = g[:-1] * held * self._kt_over_c_factor(key, c[:-1])
+        moved = g[:-1] * held * self._kt_over_c_factor(c[:-1], key=key)
         values = jnp.concatenate([moved, jnp.zeros(1)])
         return state.values[0], RegisterState(values=values, step=state.step + 1)
 
     @eqx.filter_jit
-    def shift_out(self, key, values):
+    def shift_out(self, values, *, key):
         """Load ``values`` (N,) and shift them all out: the N outputs (A), read at k T."""
         k_load, k_shift = jax.random.split(key)
 
         def step(state, k):
-            out, state = self.shift(jax.random.fold_in(k_shift, k), state)
+            out, state = self.shift(state, key=jax.random.fold_in(k_shift, k))
             return state, out
 
-        _, outputs = jax.lax.scan(step, self.load(k_load, values), jnp.arange(self.n_stages))
+        _, outputs = jax.lax.scan(step, self.load(values, key=k_load), jnp.arange(self.n_stages))
         return outputs
 
-    def sequence(self, key, rng, n_sequences=None):
+    def sequence(self, rng, *, key, n_sequences=None):
         """Random piecewise-constant command levels (A): N successive ``rng`` samples shifted
         out, shape (N,), or (n_sequences, N) for that many independent sequences.
 
@@ -453,7 +453,7 @@ class AnalogShiftRegister(Block):
 
         def one(k):
             k_rng, k_reg = jax.random.split(k)
-            return self.shift_out(k_reg, rng.sample(k_rng, self.n_stages))
+            return self.shift_out(rng.sample(self.n_stages, key=k_rng), key=k_reg)
 
         if n_sequences is None:
             return one(key)
@@ -477,7 +477,7 @@ class AnalogShiftRegister(Block):
         level = jnp.take(outputs, jnp.clip(index, 0, self.n_stages - 1), axis=-1)
         return jnp.where(inside, level, 0.0)
 
-    def duty_cycles(self, key, rng_left, rng_right, full_scale_a, center_a=None):
+    def duty_cycles(self, rng_left, rng_right, full_scale_a, center_a=None, *, key):
         """Random motor duty cycles from two registers of this design, one per motor.
 
         u = (out - center) / full_scale, clipped to [-1, 1]; ``center_a`` is a fixed sink
@@ -487,7 +487,7 @@ class AnalogShiftRegister(Block):
 
         >>> import jax
         >>> reg, rng = AnalogShiftRegister.thesis(), ThermalNoiseRNG.thesis()
-        >>> duty, n_sat = reg.duty_cycles(jax.random.key(0), rng, rng, 40e-9)
+        >>> duty, n_sat = reg.duty_cycles(rng, rng, 40e-9, key=jax.random.key(0))
         >>> duty.shape, int(n_sat)
         ((8, 2), 0)
         """
@@ -497,7 +497,7 @@ class AnalogShiftRegister(Block):
         check_finite("center_a", center_a, "A")
         k_left, k_right = jax.random.split(key)
         out = jnp.stack(
-            [self.sequence(k_left, rng_left), self.sequence(k_right, rng_right)], axis=-1
+            [self.sequence(rng_left, key=k_left), self.sequence(rng_right, key=k_right)], axis=-1
         )
         duty = (out - center_a) / full_scale_a
         n_saturated = jnp.sum(jnp.abs(duty) > 1.0)

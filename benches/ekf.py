@@ -101,7 +101,7 @@ def analog_odometer(scenario, config):
 def in_die_shapes(filt):
     """``filt`` with each parameter in the shape a drawn, trimmed die gives it (a scalar
     offset becomes one per device): the same filter, whose executables the dies share."""
-    die = jax.eval_shape(lambda k: filt.mismatch(k).trim(filt), jax.random.key(0))
+    die = jax.eval_shape(lambda k: filt.mismatch(key=k).trim(filt), jax.random.key(0))
     shapes = eqx.filter(die, lambda x: isinstance(x, jax.ShapeDtypeStruct))
     arrays, static = eqx.partition(filt, eqx.is_array)
     return eqx.combine(
@@ -139,7 +139,7 @@ def _simulate_runs(scenario, keys):
 @eqx.filter_jit
 def _trimmed_dies(nominal, keys):
     """Mismatched dies of the analog filter, each trimmed against the nominal one."""
-    return jax.vmap(lambda k: nominal.mismatch(k).trim(nominal))(keys)
+    return jax.vmap(lambda k: nominal.mismatch(key=k).trim(nominal))(keys)
 
 
 def _measured_every(runs, scenario):

@@ -161,7 +161,7 @@ def test_commands(config):
 @eqx.filter_jit
 def _trimmed_dies(nominal, keys):
     """Dies drawn from ``nominal`` and trimmed (:func:`system.trim_die`), one per key."""
-    return jax.vmap(lambda k: trim_die(nominal.mismatch(k), nominal))(keys)
+    return jax.vmap(lambda k: trim_die(nominal.mismatch(key=k), nominal))(keys)
 
 
 def calibrated_snr(design, u, refs, die_keys, config):

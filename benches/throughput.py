@@ -177,7 +177,7 @@ def scaling(odometer, die_keys, u, dt, points, *, min_run_s=0.2, workers=2):
     """Cost of :func:`monte_carlo` at each (instances, steps) of ``points``.
 
     Args:
-        odometer: the nominal computer; the dies are ``odometer.mismatch(k)``.
+        odometer: the nominal computer; the dies are ``odometer.mismatch(key=k)``.
         die_keys: at least max(instances) keys (mismatch and noise of each die).
         u: (1, K, 2) duty cycles, K >= max(steps); a point uses the first ``steps``.
         dt: world s per command.

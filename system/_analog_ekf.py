@@ -182,7 +182,7 @@ class AnalogEKF(eqx.Module):
         fields = {f: getattr(self, f) for f in self.__dataclass_fields__}
         return type(self)(**{**fields, **changes})
 
-    def mismatch(self, key, process=None):
+    def mismatch(self, process=None, *, key):
         """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
         return analog.mismatch(key, self, process)
 

@@ -277,7 +277,7 @@ class CovarianceComputer(eqx.Module):
         own = [b.bias_currents() for b in self.blocks.values()]
         return jnp.concatenate([*own, jnp.ravel(self.i_q33)])
 
-    def mismatch(self, key, process=None):
+    def mismatch(self, process=None, *, key):
         """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
         return analog.mismatch(key, self, process)
 

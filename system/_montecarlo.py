@@ -19,7 +19,7 @@ DIE_AXIS = "dies"  # the mesh axis the instances are spread over
 @eqx.filter_jit
 def draw_dies(odometer, keys):
     """A batch of mismatched dies, one per key (leaves get a leading die axis)."""
-    return jax.vmap(lambda k: odometer.mismatch(k))(keys)
+    return jax.vmap(lambda k: odometer.mismatch(key=k))(keys)
 
 
 def command_sequences(key, n_sequences, n_commands):

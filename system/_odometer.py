@@ -284,7 +284,7 @@ class AnalogOdometer(eqx.Module):
         10 us - 1 ms -> 70 pJ - 7 nJ)."""
         return v_dd * jnp.sum(self.bias_currents()) * operation_time_s
 
-    def mismatch(self, key, process=None):
+    def mismatch(self, process=None, *, key):
         """A die drawn from ``key`` (one random draw, see :meth:`mismatch_from`)."""
         return analog.mismatch(key, self, process)
 

@@ -180,13 +180,13 @@ def test_noise_and_mismatch_reproducible_from_keys(filt, runs, key):
     # Shot and kT/C noise moves the estimate: by under 1 cm, as a perturbation flips ADC
     # codes (1.2 mm LSB on x, y) and the filter carries that on (range noise: 2.7 mm).
     assert 0 < np.abs(np.asarray(a.x - quiet.x))[:, :2].max() < 1e-2
-    die1, die2 = filt.mismatch(k1), filt.mismatch(k1)
+    die1, die2 = filt.mismatch(key=k1), filt.mismatch(key=k1)
     leaves = zip(jax.tree.leaves(die1), jax.tree.leaves(die2), strict=True)
     assert all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in leaves)
     assert float(die1.covariance.mult_ap.v_offset_in[0]) != float(
         die1.covariance.mult_ap.v_offset_in[1]
     )  # each cell its own numbers
-    assert count_primitive(lambda k: filt.mismatch(k), k1) == 1  # one draw for the die
+    assert count_primitive(lambda k: filt.mismatch(key=k), k1) == 1  # one draw for the die
     assert count_primitive(lambda k: filt.run(run, key=k).x, k1) == 1  # ... and for the noise
 
 
@@ -266,7 +266,7 @@ def test_trim_cancels_offsets_and_leaves_the_nominal_design_alone(filt, key):
     # tails move by under 2 %); offsets that were 0 stay below 1 pA (the multiplier fit
     # of an ideal cell moves them only by its leakage floor's curvature).
     assert all(np.allclose(np.asarray(a), np.asarray(b), rtol=2e-2, atol=1e-12) for a, b in leaves)
-    die = filt.mismatch(key)
+    die = filt.mismatch(key=key)
     trimmed = die.trim(filt)
     zero = jnp.zeros(6)
     before = jax.vmap(lambda m, a, b: m(a, b))(die.covariance.mult_ap, zero, zero)

@@ -98,7 +98,7 @@ def test_trimming_a_die_restores_its_nominal_motor_map_and_helps(odometer):
     keys = jax.random.split(jax.random.key(5), 4)
     u = bench.command_sequences(jax.random.key(6), 2, 8)
     refs = jax.vmap(odometry_closed_form)(u)
-    dies = jax.vmap(lambda k: odometer.mismatch(k))(keys)
+    dies = jax.vmap(lambda k: odometer.mismatch(key=k))(keys)
     trimmed = bench._trimmed_dies(odometer, keys)  # the same draws, trimmed in one compile
     one = jax.tree.map(lambda x: x[0], trimmed)
     duty = {"u_left": jnp.array([1.0, 0.0, -0.5]), "u_right": jnp.array([0.0, 1.0, 0.7])}

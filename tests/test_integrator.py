@@ -47,7 +47,7 @@ def test_ktc_noise_is_64_microvolts_at_one_picofarad():
 
 def test_reset_noise_has_ktc_variance(key):
     integ = CapacitorIntegrator.thesis()
-    draws = jax.vmap(integ.reset_noise)(jax.random.split(key, N_MC))
+    draws = jax.vmap(lambda k: integ.reset_noise(key=k))(jax.random.split(key, N_MC))
     # 5 sigma of a sample standard deviation (relative sigma 1/sqrt(2N) = 0.5 %).
     assert_close(jnp.std(draws), integ.ktc_noise_rms(), rtol=0.025)
     assert abs(float(jnp.mean(draws))) < 5.0 * float(integ.ktc_noise_rms()) / math.sqrt(N_MC)
@@ -308,7 +308,7 @@ def test_capacitor_mismatch_scales_as_inverse_root_area(key):
     sigmas = []
     for c in [1e-12, 4e-12]:
         integ = CapacitorIntegrator.thesis(c_farad=c)
-        rel = jax.vmap(lambda k, b=integ: b.mismatch(k, process).c_farad)(keys) / c - 1.0
+        rel = jax.vmap(lambda k, b=integ: b.mismatch(process, key=k).c_farad)(keys) / c - 1.0
         area = c / float(process.c_density)
         # Relative sigma of a sample std over 4000 draws is 1.1 %; 5 % is over 4 sigma.
         assert_close(jnp.std(rel), 0.005e-6 / math.sqrt(2.0 * area), rtol=0.05)

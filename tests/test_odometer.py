@@ -139,9 +139,9 @@ def test_noise_is_keyed_and_reproducible(odometer, key):
 def test_vmap_over_dies_matches_one_by_one(odometer, key):
     u = _commands_without_wraps()
     keys = jax.random.split(key, 3)
-    dies = jax.vmap(lambda k: odometer.mismatch(k))(keys)
+    dies = jax.vmap(lambda k: odometer.mismatch(key=k))(keys)
     batch = eqx.filter_jit(jax.vmap(lambda d: d.simulate(u, DT).pose))(dies)
-    one = odometer.mismatch(keys[1]).simulate(u, DT).pose
+    one = odometer.mismatch(key=keys[1]).simulate(u, DT).pose
     assert_close(batch[1], one, rtol=1e-10, atol=1e-14)
     assert not np.allclose(np.asarray(batch[0]), np.asarray(batch[2]))
 
@@ -152,8 +152,8 @@ def test_noise_of_a_run_is_one_random_draw(odometer, key):
 
 
 def test_die_is_one_random_draw_over_every_block(odometer, key):
-    assert count_primitive(lambda k: odometer.mismatch(k), key) == 1
-    die = odometer.mismatch(key)
+    assert count_primitive(lambda k: odometer.mismatch(key=k), key) == 1
+    die = odometer.mismatch(key=key)
     for name in odometer.blocks:  # every block moved, none left nominal
         moved = jax.tree.leaves(eqx.filter(getattr(die, name), eqx.is_array))
         nominal = jax.tree.leaves(eqx.filter(getattr(odometer, name), eqx.is_array))

@@ -351,7 +351,7 @@ def test_comparator_offset_mismatch_scales_as_inverse_root_area(key):
     sigmas = []
     for side in [3.6e-6, 7.2e-6]:
         reset = ModulusReset.thesis(comparator_area_m2=side**2)
-        drawn = jax.vmap(lambda k, r=reset: r.mismatch(k, process))(keys)
+        drawn = jax.vmap(lambda k, r=reset: r.mismatch(process, key=k))(keys)
         # sqrt(2) sigma_VT = A_VT / sqrt(W L) per comparator; 5 % is over 4 sigma of an
         # estimate from 4000 draws.
         for offsets in (drawn.v_offset_min, drawn.v_offset_max):

@@ -69,7 +69,7 @@ def test_mean_and_variance_match_enumeration_of_all_bit_patterns():
 def test_empirical_p_matches_phi(key):
     n = 20000
     rng = ThermalNoiseRNG.thesis(v_offset=jnp.linspace(-0.3, 0.3, 8))
-    bits = np.asarray(rng.bits(key, n))
+    bits = np.asarray(rng.bits(n, key=key))
     assert bits.shape == (n, 8) and set(np.unique(bits)) <= {0, 1}
     p = np.asarray(rng.p_one())
     # Binomial standard error; rho = 0.0019 inflates it by a negligible 1 + O(rho).
@@ -78,7 +78,7 @@ def test_empirical_p_matches_phi(key):
 
 def test_voltages_are_stationary_ar1(key):
     rng = rng_with_correlation(0.7)
-    v = np.asarray(rng.voltages(key, 20000))
+    v = np.asarray(rng.voltages(20000, key=key))
     sd = math.sqrt(2 / v.size)  # relative sd of a variance estimate, about 0.3 %
     assert_close(v.var(axis=0).mean(), rng.sigma_v() ** 2, rtol=5 * sd * 3)
     for lag in (1, 2, 3):
@@ -90,7 +90,7 @@ def test_bit_autocorrelation_is_arcsine_law(key):
     # For p = 1/2, sign(z_t) and sign(z_(t+k)) of a Gaussian pair with correlation r have
     # correlation (2/pi) arcsin(r) (Van Vleck); here r = rho^k.
     rng = rng_with_correlation(0.8)
-    bits = rng.bits(key, 20000)
+    bits = rng.bits(20000, key=key)
     for lag in (1, 2, 4):
         expected = 2 / math.pi * math.asin(0.8**lag)
         # pooled over 8 sources x 20000 samples: sd ~ 0.006
@@ -99,15 +99,15 @@ def test_bit_autocorrelation_is_arcsine_law(key):
 
 def test_longer_run_extends_a_shorter_one(key):
     rng = rng_with_correlation(0.5)
-    assert_close(rng.bits(key, 20000)[:50], rng.bits(key, 50), rtol=0)
-    assert_close(rng.voltages(key, 20000)[:50], rng.voltages(key, 50))
+    assert_close(rng.bits(20000, key=key)[:50], rng.bits(50, key=key), rtol=0)
+    assert_close(rng.voltages(20000, key=key)[:50], rng.voltages(50, key=key))
 
 
 def test_dac_output_mean_and_variance(key):
     n = 20000
     units = 1e-9 * jnp.array([8.0, 9.0, 10.0, 10.0, 11.0, 12.0, 9.5, 10.5])
     rng = ThermalNoiseRNG.thesis(dac_unit_a=units, v_offset=jnp.linspace(-0.2, 0.2, 8))
-    s = np.asarray(rng.sample(key, n))
+    s = np.asarray(rng.sample(n, key=key))
     mean, var = float(rng.mean()), float(rng.variance())
     assert abs(s.mean() - mean) < 5 * math.sqrt(var / n)
     # Relative sd of a variance estimate is sqrt((2 + excess kurtosis) / n) <= sqrt(2 / n).
@@ -123,7 +123,7 @@ def test_equal_units_give_the_exact_binomial_pmf(key):
     n, m, unit = 20000, 8, 10e-9
     rng = ThermalNoiseRNG.thesis(v_offset=0.1)
     p = float(rng.p_one()[0])
-    counts = np.rint(np.asarray(rng.sample(key, n)) / unit).astype(int)
+    counts = np.rint(np.asarray(rng.sample(n, key=key)) / unit).astype(int)
     observed = np.bincount(counts, minlength=m + 1)
     expected = n * scipy.stats.binom.pmf(np.arange(m + 1), m, p)
     # Pool the sparse tail cells so that every expected count is >= 5.
@@ -142,7 +142,7 @@ def test_skew_and_kurtosis_approach_normal(key, m):
     n = 20000
     rng = ThermalNoiseRNG.thesis(dac_unit_a=jnp.full(m, 10e-9), v_offset=0.15)
     p = float(rng.p_one()[0])
-    s = np.asarray(rng.sample(key, n))
+    s = np.asarray(rng.sample(n, key=key))
     _, _, skew, kurt = scipy.stats.binom.stats(m, p, moments="mvsk")
     # Standard errors of sample skew and excess kurtosis: sqrt(6/n), sqrt(24/n); 5 sd.
     assert abs(scipy.stats.skew(s) - skew) < 5 * math.sqrt(6 / n)
@@ -156,26 +156,26 @@ def test_skew_and_kurtosis_approach_normal(key, m):
 
 def test_rng_jit_and_vmap(key):
     rng = ThermalNoiseRNG.thesis()
-    eager = rng.sample(key, 500)
-    assert_close(jax.jit(lambda r, k: r.sample(k, 500))(rng, key), eager)
+    eager = rng.sample(500, key=key)
+    assert_close(jax.jit(lambda r, k: r.sample(500, key=k))(rng, key), eager)
     keys = jax.random.split(key, 3)
     # A Monte Carlo batch of mismatched instances under vmap equals instance by instance.
-    batch = jax.vmap(lambda k: rng.mismatch(k, PROCESS))(keys)
-    batched = jax.vmap(lambda r, k: r.sample(k, 500))(batch, keys)
+    batch = jax.vmap(lambda k: rng.mismatch(PROCESS, key=k))(keys)
+    batched = jax.vmap(lambda r, k: r.sample(500, key=k))(batch, keys)
     for i, k in enumerate(keys):
         one = jax.tree.map(lambda x, i=i: x[i], batch)
-        assert_close(batched[i], one.sample(k, 500), rtol=1e-12)
+        assert_close(batched[i], one.sample(500, key=k), rtol=1e-12)
 
 
 def test_rng_grad(key):
     rng = ThermalNoiseRNG.thesis(v_offset=jnp.linspace(-0.1, 0.1, 8))
 
     def mean_sample(units):
-        return jnp.mean(rng.replace(dac_unit_a=units).sample(key, 500))
+        return jnp.mean(rng.replace(dac_unit_a=units).sample(500, key=key))
 
     g = jax.grad(mean_sample)(rng.dac_unit_a)
     # The output is linear in the units: the gradient is each bit's empirical frequency.
-    assert_close(g, jnp.mean(jnp.asarray(rng.bits(key, 500), dtype=float), axis=0))
+    assert_close(g, jnp.mean(jnp.asarray(rng.bits(500, key=key), dtype=float), axis=0))
     h = 1e-11
     e0 = jnp.zeros(8).at[0].set(h)
     fd = (mean_sample(rng.dac_unit_a + e0) - mean_sample(rng.dac_unit_a - e0)) / (2 * h)
@@ -198,7 +198,7 @@ def test_comparator_offset_sigma_scales_as_inverse_sqrt_area(key):
         side = math.sqrt(area) * UM
         r = rng.replace(comparator_w_m=side, comparator_l_m=side)
         keys = jax.random.split(jax.random.fold_in(key, i), 2000)
-        offsets = jax.vmap(lambda k, r=r: r.mismatch(k, PROCESS).v_offset)(keys)
+        offsets = jax.vmap(lambda k, r=r: r.mismatch(PROCESS, key=k).v_offset)(keys)
         sigmas.append(float(jnp.std(offsets)))
     sigmas = np.array(sigmas)
     slope, _ = np.polyfit(np.log(areas_um2), np.log(sigmas), 1)
@@ -211,7 +211,7 @@ def test_comparator_offset_sigma_scales_as_inverse_sqrt_area(key):
 def test_dac_unit_mismatch_matches_the_weak_inversion_factor(key):
     rng = ThermalNoiseRNG.thesis()
     keys = jax.random.split(key, 2000)
-    units = jax.vmap(lambda k: rng.mismatch(k, PROCESS).dac_unit_a)(keys) / 10e-9
+    units = jax.vmap(lambda k: rng.mismatch(PROCESS, key=k).dac_unit_a)(keys) / 10e-9
     area = float(rng.dac_w_m * rng.dac_l_m)
     s = 0.7 * float(PROCESS.a_vt) / math.sqrt(2 * area) / float(thermal_voltage(300.0))
     sb = float(PROCESS.a_beta) / math.sqrt(2 * area)
@@ -257,7 +257,7 @@ def test_rng_bad_parameters_raise(change, name):
 @pytest.mark.parametrize("n", [0, -3, 2.0, True])
 def test_rng_bad_count_raises(key, n):
     with pytest.raises(ValueError, match="n must be"):
-        ThermalNoiseRNG.thesis().bits(key, n)
+        ThermalNoiseRNG.thesis().bits(n, key=key)
 
 
 # -- AnalogShiftRegister -------------------------------------------------------------------
@@ -273,7 +273,7 @@ def test_droop_and_transfer_gain_follow_the_timing_model(key):
     k = np.arange(6)
     # Stage k is read at k T after k transfers: v_k g^k exp(-r k T).
     expected = np.asarray(values) * 0.97**k * np.exp(-1e4 * k * 10e-6)
-    assert_close(reg.shift_out(key, values), expected, rtol=1e-7)
+    assert_close(reg.shift_out(values, key=key), expected, rtol=1e-7)
     assert_close(reg.gain_profile(), 0.97**k * np.exp(-1e4 * k * 10e-6))
 
 
@@ -291,21 +291,21 @@ def test_per_stage_parameters(key):
         for k in range(4)
     ]
     assert_close(reg.gain_profile(), expected)
-    assert_close(reg.shift_out(key, jnp.ones(4)), expected, rtol=1e-7)
+    assert_close(reg.shift_out(jnp.ones(4), key=key), expected, rtol=1e-7)
 
 
 def test_state_in_state_out(key):
     reg = AnalogShiftRegister.thesis(n_stages=3)
     k_load, k_shift = jax.random.split(key)
-    state = reg.load(k_load, jnp.array([1e-9, 2e-9, 3e-9]))
+    state = reg.load(jnp.array([1e-9, 2e-9, 3e-9]), key=k_load)
     assert isinstance(state, RegisterState) and int(state.step) == 0
     outs = []
     for i in range(3):
-        out, state = reg.shift(jax.random.fold_in(k_shift, i), state)
+        out, state = reg.shift(state, key=jax.random.fold_in(k_shift, i))
         outs.append(out)
     assert int(state.step) == 3
     assert_close(state.values, jnp.zeros(3), rtol=0)  # emptied
-    assert_close(jnp.stack(outs), reg.shift_out(key, jnp.array([1e-9, 2e-9, 3e-9])))
+    assert_close(jnp.stack(outs), reg.shift_out(jnp.array([1e-9, 2e-9, 3e-9]), key=key))
 
 
 def test_ktc_noise_of_each_output(key):
@@ -313,7 +313,7 @@ def test_ktc_noise_of_each_output(key):
     reg = AnalogShiftRegister.thesis(c_hold_farad=c, droop_rate_per_s=0.0)
     n = 10000
     logs = np.log(
-        np.asarray(jax.vmap(lambda k: reg.shift_out(k, jnp.ones(8)))(jax.random.split(key, n)))
+        np.asarray(jax.vmap(lambda k: reg.shift_out(jnp.ones(8), key=k))(jax.random.split(key, n)))
     )
     # Reference: k + 1 independent samplings, each exp(kappa dV / U_T), dV ~ N(0, kT/C).
     per_sampling = 0.7 / float(thermal_voltage(300.0)) * math.sqrt(BOLTZMANN * 300.0 / c)
@@ -326,8 +326,8 @@ def test_ktc_noise_of_each_output(key):
 def test_sequence_is_rng_samples_shifted_out(key):
     reg, rng = AnalogShiftRegister.thesis(), ThermalNoiseRNG.thesis()
     k_rng, k_reg = jax.random.split(key)
-    assert_close(reg.sequence(key, rng), reg.shift_out(k_reg, rng.sample(k_rng, 8)))
-    many = reg.sequence(key, rng, n_sequences=4000)
+    assert_close(reg.sequence(rng, key=key), reg.shift_out(rng.sample(8, key=k_rng), key=k_reg))
+    many = reg.sequence(rng, key=key, n_sequences=4000)
     assert many.shape == (4000, 8)
     # The level statistics are the RNG's (droop and kT/C change them by < 1 %).
     assert_close(
@@ -353,17 +353,17 @@ def test_waveform_is_piecewise_constant():
 def test_duty_cycles(key):
     reg, rng = AnalogShiftRegister.thesis(), ThermalNoiseRNG.thesis()
     full_scale = 15e-9  # about 1 sd of the RNG: many commands saturate
-    duty, n_sat = reg.duty_cycles(key, rng, rng, full_scale)
+    duty, n_sat = reg.duty_cycles(rng, rng, full_scale, key=key)
     assert duty.shape == (8, 2)
     assert bool(jnp.all(jnp.abs(duty) <= 1.0))
     k_left, k_right = jax.random.split(key)
-    raw = jnp.stack([reg.sequence(k_left, rng), reg.sequence(k_right, rng)], axis=-1)
+    raw = jnp.stack([reg.sequence(rng, key=k_left), reg.sequence(rng, key=k_right)], axis=-1)
     raw = (raw - rng.mean()) / full_scale
     assert int(n_sat) == int(jnp.sum(jnp.abs(raw) > 1))
     assert_close(duty, jnp.clip(raw, -1, 1))
     # Over many draws P(|k - 4| 10 nA > 15 nA) = P(k <= 2 or k >= 6) of the commands
     # saturate (about 29 %, the binomial's lattice version of P(|Z| > 1) = 32 %).
-    many = reg.sequence(key, rng, n_sequences=4000)
+    many = reg.sequence(rng, key=key, n_sequences=4000)
     frac = float(jnp.mean(jnp.abs(many - rng.mean()) > full_scale))
     expected = 2 * scipy.stats.binom.cdf(2, 8, 0.5)
     assert abs(frac - expected) < 5 * math.sqrt(expected * (1 - expected) / 32000)
@@ -373,16 +373,17 @@ def test_duty_cycles(key):
 
 def test_register_jit_vmap_and_grad(key):
     reg, rng = AnalogShiftRegister.thesis(droop_rate_per_s=2e3), ThermalNoiseRNG.thesis()
-    eager = reg.sequence(key, rng)
-    assert_close(jax.jit(lambda g, k, r: g.sequence(k, r))(reg, key, rng), eager)
+    eager = reg.sequence(rng, key=key)
+    assert_close(jax.jit(lambda g, k, r: g.sequence(r, key=k))(reg, key, rng), eager)
     keys = jax.random.split(key, 3)
     assert_close(
-        jax.vmap(lambda k: reg.sequence(k, rng))(keys),
-        jnp.stack([reg.sequence(k, rng) for k in keys]),
+        jax.vmap(lambda k: reg.sequence(rng, key=k))(keys),
+        jnp.stack([reg.sequence(rng, key=k) for k in keys]),
     )
 
     def mean_out(rate, gain):
-        return jnp.mean(reg.replace(droop_rate_per_s=rate, transfer_gain=gain).sequence(key, rng))
+        held = reg.replace(droop_rate_per_s=rate, transfer_gain=gain)
+        return jnp.mean(held.sequence(rng, key=key))
 
     g_rate, g_gain = jax.grad(mean_out, argnums=(0, 1))(2e3, 1.0)
     h_r, h_g = 1e-2, 1e-7
@@ -396,7 +397,7 @@ def test_register_jit_vmap_and_grad(key):
 
 def test_register_mismatch(key):
     reg = AnalogShiftRegister.thesis()
-    batch = jax.vmap(lambda k: reg.mismatch(k, PROCESS))(jax.random.split(key, 2000))
+    batch = jax.vmap(lambda k: reg.mismatch(PROCESS, key=k))(jax.random.split(key, 2000))
     assert batch.transfer_gain.shape == (2000, 8)
     area = float(reg.w_m * reg.l_m)
     s = 0.7 * float(PROCESS.a_vt) / math.sqrt(2 * area) / float(thermal_voltage(300.0))
@@ -442,14 +443,14 @@ def test_register_bad_parameters_raise(change, name):
 def test_register_bad_calls_raise(key):
     reg, rng = AnalogShiftRegister.thesis(), ThermalNoiseRNG.thesis()
     with pytest.raises(ValueError, match="values"):
-        reg.load(key, jnp.ones(7))
+        reg.load(jnp.ones(7), key=key)
     with pytest.raises(ValueError, match="values"):
-        reg.load(key, -jnp.ones(8))
+        reg.load(-jnp.ones(8), key=key)
     with pytest.raises(ValueError, match="n_sequences"):
-        reg.sequence(key, rng, n_sequences=0)
+        reg.sequence(rng, key=key, n_sequences=0)
     with pytest.raises(ValueError, match="outputs"):
         reg.waveform(jnp.ones(3), 0.0)
     with pytest.raises(ValueError, match="full_scale_a"):
-        reg.duty_cycles(key, rng, rng, 0.0)
+        reg.duty_cycles(rng, rng, 0.0, key=key)
     with pytest.raises(ValueError, match="i_leak_a"):
         droop_rate_from_leakage(-1e-15, 1e-12, 0.7, 300.0)
