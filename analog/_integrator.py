@@ -309,8 +309,8 @@ class CapacitorIntegrator(Block):
         """|dI| + |i_leak|: the least shot current a differential input ``di`` can carry."""
         return jnp.abs(di) + jnp.abs(self.i_leak_a)
 
-    def step(self, v, di, dt_s, *, key=None, normal=None, i_shot_a=None):
-        """Advance the node by ``dt_s`` circuit seconds of constant input ``di`` (A).
+    def step(self, v, di, dt, *, key=None, normal=None, i_shot_a=None):
+        """Advance the node by ``dt`` circuit seconds of constant input ``di`` (A).
 
         Exact for constant ``di`` (leak included), then clipped at the rails. With ``key``
         the integrated noise is added before the clip (or with ``normal``, standard normals
@@ -322,19 +322,20 @@ class CapacitorIntegrator(Block):
         Returns:
             :class:`IntegratorStep` (v in V, railed: True where the node hit a rail).
         """
-        check_positive("dt_s", dt_s, "circuit s")
-        check_finite("dt_s", dt_s, "circuit s")
-        v_next = self.free_response(v, di, dt_s)
+        check_positive("dt", dt, "circuit s")
+        check_finite("dt", dt, "circuit s")
+        v_next = self.free_response(v, di, dt)
         if key is not None or normal is not None:
             if i_shot_a is None:
                 i_shot_a = self.default_shot_current(di)
-            rms = self.noise_rms(dt_s, i_shot_a)
+            rms = self.noise_rms(dt, i_shot_a)
             v_next = v_next + rms * step_normals(key, normal, jnp.shape(v_next * rms))
         railed = (v_next < self.v_rail_low) | (v_next > self.v_rail_high)
         return IntegratorStep(v=self.clip(v_next), railed=railed)
 
-    def steps(self, v0, di, dt_s, *, keys=None, normals=None, i_shot_a=None):
-        """:meth:`step` repeated along the leading axis of ``di`` (A), from ``v0`` (V).
+    def steps(self, v0, di, dt, *, keys=None, normals=None, i_shot_a=None):
+        """:meth:`step` repeated along the leading axis of ``di`` (A), from ``v0`` (V), each
+        step ``dt`` circuit seconds.
 
         ``keys`` (one per step) or ``normals`` (each step's standard normals), or neither
         for no noise, and ``i_shot_a`` follow ``di``'s leading axis.
@@ -348,19 +349,19 @@ class CapacitorIntegrator(Block):
         Returns:
             :class:`IntegratorStep` with the node after each step and each step's ``railed``.
         """
-        check_positive("dt_s", dt_s, "circuit s")
-        check_finite("dt_s", dt_s, "circuit s")
+        check_positive("dt", dt, "circuit s")
+        check_finite("dt", dt, "circuit s")
         if keys is not None and normals is not None:
             raise ValueError("give noise keys or standard normals, not both")
         v0, di = jnp.asarray(v0, dtype=float), jnp.asarray(di, dtype=float)
         a = self.g_leak_s / self.c_farad
-        t_phi = dt_s * _phi(a * dt_s)
+        t_phi = dt * _phi(a * dt)
         decay = 1.0 - a * t_phi
         drive = (di + self.i_leak_a + self.g_leak_s * self.v_leak_ref) / self.c_farad * t_phi
         per_step = jnp.broadcast_shapes(v0.shape, drive.shape[1:])  # the node's shape
         if keys is not None or normals is not None:
             i_shot = self.default_shot_current(di) if i_shot_a is None else i_shot_a
-            rms = self.noise_rms(dt_s, i_shot)
+            rms = self.noise_rms(dt, i_shot)
             per_step = jnp.broadcast_shapes(per_step, jnp.shape(rms)[1:])
             if keys is not None:
                 z = jax.vmap(lambda k: jax.random.normal(k, per_step))(keys)

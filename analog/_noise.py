@@ -95,11 +95,11 @@ def ktc_noise_rms(c_farad, temperature_k):
 # -- white-noise draws ---------------------------------------------------------------------
 
 
-def white_noise(key, psd, dt_s):
-    """Random deviation of the mean over dt_s (s) of white noise of one-sided density ``psd``.
+def white_noise(key, psd, dt):
+    """Random deviation of the mean over dt (s) of white noise of one-sided density ``psd``.
 
     Gaussian with variance psd / (2 dt): the averager's noise bandwidth is 1/(2 dt) (see the
-    module docstring). Broadcasts over the shapes of ``psd`` and ``dt_s``; the result has
+    module docstring). Broadcasts over the shapes of ``psd`` and ``dt``; the result has
     the units of sqrt(psd * Hz).
 
     >>> import jax
@@ -107,15 +107,15 @@ def white_noise(key, psd, dt_s):
     (3,)
     """
     check_nonnegative("psd", psd, "unit^2/Hz")
-    check_positive_finite("dt_s", dt_s, "s")
+    check_positive_finite("dt", dt, "s")
     psd = jnp.asarray(psd, dtype=float)
-    dt_s = jnp.asarray(dt_s, dtype=float)
-    shape = jnp.broadcast_shapes(psd.shape, dt_s.shape)
-    return jnp.sqrt(psd / (2.0 * dt_s)) * jax.random.normal(key, shape)
+    dt = jnp.asarray(dt, dtype=float)
+    shape = jnp.broadcast_shapes(psd.shape, dt.shape)
+    return jnp.sqrt(psd / (2.0 * dt)) * jax.random.normal(key, shape)
 
 
-def shot_noise(key, current_a, dt_s):
-    """Random deviation (A) of the mean of a current I over an interval dt_s (s).
+def shot_noise(key, current_a, dt):
+    """Random deviation (A) of the mean of a current I over an interval dt (s).
 
     Variance q |I| / dt: the Poisson count of the |I| dt / q carriers in dt, equal to the
     2 q |I| one-sided density seen through the interval's 1/(2 dt) noise bandwidth. Gaussian
@@ -126,7 +126,7 @@ def shot_noise(key, current_a, dt_s):
     >>> dI.shape, bool(jnp.all(jnp.abs(dI) < 1e-10))
     ((4,), True)
     """
-    return white_noise(key, shot_noise_psd(current_a), dt_s)
+    return white_noise(key, shot_noise_psd(current_a), dt)
 
 
 def ktc_noise(key, c_farad, temperature_k):
@@ -193,8 +193,8 @@ def flicker_rms(k1, current_a, a, b, f_lo_hz, f_hi_hz):
     return jnp.sqrt(level * f_lo_hz ** (1.0 - b) * log_r * growth)
 
 
-def flicker_noise(key, n, dt_s, k1, current_a, a, b):
-    """A flicker-noise time series of n samples at step dt_s (s), density K1 |I|^a / f^b.
+def flicker_noise(key, n, dt, k1, current_a, a, b):
+    """A flicker-noise time series of n samples at step dt (s), density K1 |I|^a / f^b.
 
     Spectral shaping of white noise. Draw w[t] ~ N(0, 1), t = 0..n-1, and W = rfft(w), so
     E|W_k|^2 = n at every bin f_k = k / (n dt), k = 0..n//2. Scale each bin,
@@ -217,21 +217,21 @@ def flicker_noise(key, n, dt_s, k1, current_a, a, b):
     ((1024,), True)
     """
     _check_count("n", n)
-    check_positive_finite("dt_s", dt_s, "s")
+    check_positive_finite("dt", dt, "s")
     check_nonnegative("k1", k1)
     check_finite("current_a", current_a, "A")
     check_finite("a", a)
     check_finite("b", b)
-    params = [jnp.asarray(p, dtype=float) for p in (dt_s, k1, current_a, a, b)]
+    params = [jnp.asarray(p, dtype=float) for p in (dt, k1, current_a, a, b)]
     batch = jnp.broadcast_shapes(*(p.shape for p in params))
-    dt_s, k1, current_a, a, b = (p[..., None] for p in params)
+    dt, k1, current_a, a, b = (p[..., None] for p in params)
     k = jnp.arange(n // 2 + 1, dtype=float)
-    f = k / (n * dt_s)
-    f_safe = jnp.where(k == 0, 1.0 / (n * dt_s), f)  # the DC bin is zeroed below
+    f = k / (n * dt)
+    f_safe = jnp.where(k == 0, 1.0 / (n * dt), f)  # the DC bin is zeroed below
     density = jnp.where(k == 0, 0.0, k1 * jnp.abs(current_a) ** a / f_safe**b)
     white = jax.random.normal(key, (*batch, n))
     spectrum = jnp.fft.rfft(white, axis=-1)
-    scale = jnp.sqrt(density / (2.0 * dt_s)).astype(spectrum.dtype)
+    scale = jnp.sqrt(density / (2.0 * dt)).astype(spectrum.dtype)
     return jnp.fft.irfft(spectrum * scale, n, axis=-1)
 
 

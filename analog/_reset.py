@@ -200,15 +200,15 @@ class ModulusReset(Block):
 
     # -- one step -------------------------------------------------------------------------
 
-    def _branches(self, integrator, state, di, dt_s):
+    def _branches(self, integrator, state, di, dt):
         """Outcomes of the step without a reset, with one at V_max and one at V_min."""
-        check_positive("dt_s", dt_s, "circuit s")
-        check_finite("dt_s", dt_s, "circuit s")
+        check_positive("dt", dt, "circuit s")
+        check_finite("dt", dt, "circuit s")
         check_nonnegative("hold_s", state.hold_s, "circuit s")
         lo, hi = self.threshold_low, self.threshold_high
         v0 = state.v
-        dead = jnp.minimum(state.hold_s, dt_s)
-        t_live = dt_s - dead
+        dead = jnp.minimum(state.hold_s, dt)
+        t_live = dt - dead
         v_free = integrator.free_response(v0, di, t_live)
         none = (v_free, state.hold_s - dead, t_live, jnp.zeros_like(v_free) > 0)
 
@@ -246,8 +246,8 @@ class ModulusReset(Block):
         railed = (v < integrator.v_rail_low) | (v > integrator.v_rail_high)
         return integrator.clip(v), railed
 
-    def step_exact(self, integrator, state, di, dt_s, *, key=None, normal=None, i_shot_a=None):
-        """Advance ``state`` by ``dt_s`` circuit seconds of constant ``di`` (A), with resets.
+    def step_exact(self, integrator, state, di, dt, *, key=None, normal=None, i_shot_a=None):
+        """Advance ``state`` by ``dt`` circuit seconds of constant ``di`` (A), with resets.
 
         The node first waits out any dead time carried in ``state.hold_s``, then follows
         the integrator's exact free response; if that reaches a threshold at t* the node is
@@ -263,9 +263,7 @@ class ModulusReset(Block):
         Returns:
             :class:`ModulusStep`.
         """
-        none, up, down, (_, _, reach_up, reach_down, v0) = self._branches(
-            integrator, state, di, dt_s
-        )
+        none, up, down, (_, _, reach_up, reach_down, v0) = self._branches(integrator, state, di, dt)
         lo, hi = self.threshold_low, self.threshold_high
         v_free = none[0]
         fire_up = reach_up & ((v0 >= hi) | ((v0 > lo) & (v_free >= hi)))
@@ -316,9 +314,10 @@ class ModulusReset(Block):
         return integrator.clip(v)
 
     def step_smooth(
-        self, integrator, state, di, dt_s, *, width_v=0.01, key=None, normal=None, i_shot_a=None
+        self, integrator, state, di, dt, *, width_v=0.01, key=None, normal=None, i_shot_a=None
     ):
-        """The reset step with sigmoid-blended events: a surrogate with a gradient everywhere.
+        """The reset step over ``dt`` circuit seconds with sigmoid-blended events: a surrogate
+        with a gradient everywhere.
 
         With the overshoots o_up = max(V_start, V_free) - V_max and o_down = V_min -
         min(V_start, V_free) of the free response over the step, the weights
@@ -338,7 +337,7 @@ class ModulusReset(Block):
         """
         check_positive("width_v", width_v, "V")
         none, up, down, (over_up, over_down, reach_up, reach_down, _) = self._branches(
-            integrator, state, di, dt_s
+            integrator, state, di, dt
         )
         p_up = jnp.where(reach_up, jax.nn.sigmoid(over_up / width_v), 0.0)
         s_down = jnp.where(reach_down, jax.nn.sigmoid(over_down / width_v), 0.0)

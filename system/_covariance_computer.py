@@ -57,7 +57,7 @@ AP_PRODUCTS = ((1, 0), (0, 0), (1, 1), (1, 2), (0, 1), (0, 2))
 AP_COEFFICIENT = np.array([-2.0, 1.0, -1.0, 2.0, 1.0, 0.0])  # of the entry's A P term
 DEVICE_M = 20e-6  # W = L of the covariance computer's matched devices (offsets ~ 1 mV)
 SIMPSON = np.array([1.0, 4.0, 1.0]) / 6.0
-FIRST_HALF = np.array([5.0, 8.0, -1.0]) / 24.0  # integral over [0, h/2] of the quadratic, / h
+FIRST_HALF = np.array([5.0, 8.0, -1.0]) / 24.0  # integral over [0, dt/2] of the quadratic, / dt
 
 
 class CovarianceStep(NamedTuple):
@@ -246,8 +246,8 @@ class CovarianceComputer(eqx.Module):
         saturated = jnp.any(sat_ap) | jnp.any(sat_q)
         return self.node_in(ap, q), saturated
 
-    def step(self, v6, signals, h, *, key=None, normal=None):
-        """Advance the nodes ``h`` circuit seconds.
+    def step(self, v6, signals, dt, *, key=None, normal=None):
+        """Advance the nodes ``dt`` circuit seconds.
 
         ``signals``: (i_cos, i_sin, i_xdot, i_ydot), each (3,): the odometer's currents at
         the start, middle and end of the step (A). Noise from ``key``, or from ``normal``
@@ -259,9 +259,9 @@ class CovarianceComputer(eqx.Module):
             i, sat = rate(traj, *signals)
             last = sweep == 2
             noisy = {"key": key, "normal": normal} if last else {}
-            end = self.nodes.step(v6, SIMPSON @ i, h, **noisy)
+            end = self.nodes.step(v6, SIMPSON @ i, dt, **noisy)
             if not last:
-                mid = self.nodes.step(v6, FIRST_HALF @ i * 2.0, h / 2).v
+                mid = self.nodes.step(v6, FIRST_HALF @ i * 2.0, dt / 2).v
                 traj = jnp.stack([v6, mid, end.v])
         return CovarianceStep(v=end.v, railed=jnp.any(end.railed), saturated=jnp.any(sat))
 

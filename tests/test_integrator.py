@@ -345,7 +345,7 @@ def test_bad_parameters_raise(bad):
 
 @pytest.mark.parametrize("dt", [0.0, -1e-6, float("nan"), float("inf")])
 def test_bad_step_raises(dt):
-    with pytest.raises(ValueError, match="dt_s"):
+    with pytest.raises(ValueError, match=r"^dt must"):
         CapacitorIntegrator.thesis().step(2.0, 1e-7, dt)
 
 

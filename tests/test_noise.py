@@ -57,15 +57,15 @@ def test_ktc_noise_draws_have_the_ktc_variance(key):
 
 
 @pytest.mark.parametrize("current_a", [1e-9, 1e-8, 1e-7])
-@pytest.mark.parametrize("dt_s", [1e-6, 1e-4])
-def test_shot_noise_variance_is_the_poisson_count(key, current_a, dt_s):
+@pytest.mark.parametrize("dt", [1e-6, 1e-4])
+def test_shot_noise_variance_is_the_poisson_count(key, current_a, dt):
     n = 20000
-    d = shot_noise(key, jnp.full(n, current_a), dt_s)
+    d = shot_noise(key, jnp.full(n, current_a), dt)
     # Reference: the count N ~ Poisson(I dt / q) of carriers, current q N / dt.
-    poisson_var = scipy.stats.poisson(current_a * dt_s / ELECTRON_CHARGE).var()
-    expected = poisson_var * ELECTRON_CHARGE**2 / dt_s**2
+    poisson_var = scipy.stats.poisson(current_a * dt / ELECTRON_CHARGE).var()
+    expected = poisson_var * ELECTRON_CHARGE**2 / dt**2
     # The same number is the 2qI density through the 1/(2 dt) noise bandwidth.
-    assert_close(expected, shot_noise_psd(current_a) / (2 * dt_s), rtol=1e-9)
+    assert_close(expected, shot_noise_psd(current_a) / (2 * dt), rtol=1e-9)
     assert abs(float(jnp.mean(d))) < 5 * math.sqrt(expected / n)
     assert_close(jnp.var(d), expected, rtol=5 * math.sqrt(2 / n))
 
@@ -224,8 +224,8 @@ def test_flicker_noise_grad(key):
         (lambda: thermal_noise_psd_current(-1.0, 300.0), "conductance_s"),
         (lambda: thermal_noise_psd_voltage(1e3, 0.0), "temperature_k"),
         (lambda: thermal_noise_psd_voltage(jnp.inf, 300.0), "resistance_ohm"),
-        (lambda: shot_noise(jax.random.key(0), 1e-9, 0.0), "dt_s"),
-        (lambda: shot_noise(jax.random.key(0), 1e-9, -1e-6), "dt_s"),
+        (lambda: shot_noise(jax.random.key(0), 1e-9, 0.0), "dt"),
+        (lambda: shot_noise(jax.random.key(0), 1e-9, -1e-6), "dt"),
         (lambda: white_noise(jax.random.key(0), -1.0, 1e-6), "psd"),
         (lambda: flicker_psd(0.0, K1, CURRENT, A_EXP, 1.0), "f_hz"),
         (lambda: flicker_psd(1.0, -K1, CURRENT, A_EXP, 1.0), "k1"),
@@ -233,7 +233,7 @@ def test_flicker_noise_grad(key):
         (lambda: flicker_rms(K1, CURRENT, A_EXP, 1.0, 10.0, 1.0), "f_hi_hz"),
         (lambda: flicker_noise(jax.random.key(0), 0, 1e-3, K1, CURRENT, A_EXP, 1.0), "n"),
         (lambda: flicker_noise(jax.random.key(0), 8.0, 1e-3, K1, CURRENT, A_EXP, 1.0), "n"),
-        (lambda: flicker_noise(jax.random.key(0), 8, 0.0, K1, CURRENT, A_EXP, 1.0), "dt_s"),
+        (lambda: flicker_noise(jax.random.key(0), 8, 0.0, K1, CURRENT, A_EXP, 1.0), "dt"),
         (lambda: flicker_noise(jax.random.key(0), 8, 1e-3, K1, CURRENT, A_EXP, jnp.inf), "b"),
         (lambda: fit_flicker([1.0, 2.0], [1.0]), "f_hz and psd"),
         (lambda: fit_flicker([1.0, 2.0, 3.0], [1.0, 0.0, 1.0]), "psd"),

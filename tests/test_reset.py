@@ -391,9 +391,9 @@ def test_bad_parameters_raise(bad, match):
 def test_bad_step_inputs_raise():
     integ, reset = CapacitorIntegrator.thesis(), ModulusReset.thesis()
     for dt in [0.0, -1e-6, float("nan")]:
-        with pytest.raises(ValueError, match="dt_s"):
+        with pytest.raises(ValueError, match=r"^dt must"):
             reset.step_exact(integ, reset.init(2.0), 1e-7, dt)
-        with pytest.raises(ValueError, match="dt_s"):
+        with pytest.raises(ValueError, match=r"^dt must"):
             reset.step_smooth(integ, reset.init(2.0), 1e-7, dt)
     with pytest.raises(ValueError, match="hold_s"):
         reset.step_exact(integ, ModulusState(jnp.asarray(2.0), jnp.asarray(-1e-9)), 1e-7, 1e-6)
