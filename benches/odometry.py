@@ -23,7 +23,7 @@ from system._calibration import (
     scaled_energy,
     trim_die,
 )
-from system._montecarlo import command_sequences, draw_dies, monte_carlo
+from system._montecarlo import command_sequences, monte_carlo, monte_carlo_keys
 
 V_DD = 5.0  # V (thesis 6.3.1)
 THESIS_BIAS_COUNT = 14  # Table 5.1
@@ -121,11 +121,10 @@ def tuned_odometer(odometer, u, refs, dt, config, key):
     )
     if config.tune_steps == 0:
         return o, None
-    keys = jax.random.split(key, config.tune_dies)
 
     def loss(m):
         batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (config.tune_dies, *jnp.shape(x))), m)
-        err = monte_carlo(batch, u, dt, keys)[..., :2] - refs[None, :, :, :2]
+        err = monte_carlo(m, u, dt, key=key, dies=batch)[..., :2] - refs[None, :, :, :2]
         return jnp.mean(err**2) / jnp.mean(refs[..., :2] ** 2)
 
     def where(m):
@@ -164,18 +163,18 @@ def _trimmed_dies(nominal, keys):
     return jax.vmap(lambda k: trim_die(nominal.mismatch(key=k), nominal))(keys)
 
 
-def calibrated_snr(design, u, refs, die_keys, config):
-    """Per-die gradient calibration (:func:`system.calibrate_dies`) of the first
-    ``calibration_dies`` trimmed dies on their own calibration commands (not the test
-    sequences), and their SNR on the test sequences before and after."""
-    keys = die_keys[: config.calibration_dies]
-    dies = _trimmed_dies(design, keys)
+def calibrated_snr(design, u, refs, key, config):
+    """Per-die gradient calibration (:func:`system.calibrate_dies`) of ``calibration_dies``
+    trimmed dies of the Monte Carlo seeded ``key`` on their own calibration commands (not
+    the test sequences), and their SNR on the test sequences before and after."""
+    n = config.calibration_dies
+    dies = _trimmed_dies(design, monte_carlo_keys(key, n)[0])
     u_cal = command_sequences(
         jax.random.key(config.seed + 1), config.calibration_sequences, config.n_commands
     )
     calibrated, result = calibrate_dies(dies, u_cal, config.dt, steps=config.calibration_steps)
-    before = snr_of(monte_carlo(dies, u, config.dt, keys), refs)
-    after = snr_of(monte_carlo(calibrated, u, config.dt, keys), refs)
+    before = snr_of(monte_carlo(design, u, config.dt, key=key, dies=dies), refs)
+    after = snr_of(monte_carlo(design, u, config.dt, key=key, dies=calibrated), refs)
     return {
         "dies": config.calibration_dies,
         "steps": config.calibration_steps,
@@ -239,15 +238,19 @@ def run(config: Config, inputs) -> BenchOutput:
     u = test_commands(config)
     refs = jax.vmap(lambda uu: odometry_closed_form(uu, dt=config.dt))(u)
     thesis = AnalogOdometer.thesis()
-    die_keys = jax.random.split(k_dies, config.n_dies)
+    mismatch_keys, _ = monte_carlo_keys(k_dies, config.n_dies)
+
+    def nominal(o):  # the nominal die alone, for a Monte Carlo over noise only
+        return jax.tree.map(lambda x: x[None], o)
 
     def nominal_snr(o):
-        poses = monte_carlo(jax.tree.map(lambda x: x[None], o), u, config.dt, k_noise[None])
+        poses = monte_carlo(o, u, config.dt, key=k_noise, dies=nominal(o))
         return float(snr_of(poses, refs)[0])
 
     def mc_snr(o, trim=False):
-        dies = _trimmed_dies(o, die_keys) if trim else draw_dies(o, die_keys)
-        return _stats(snr_of(monte_carlo(dies, u, config.dt, die_keys), refs))
+        dies = _trimmed_dies(o, mismatch_keys) if trim else None  # the same draws, trimmed
+        poses = monte_carlo(o, u, config.dt, key=k_dies, n_dies=config.n_dies, dies=dies)
+        return _stats(snr_of(poses, refs))
 
     tuned, tune_result = tuned_odometer(thesis, u, refs, config.dt, config, k_tune)
     snr = {
@@ -272,7 +275,7 @@ def run(config: Config, inputs) -> BenchOutput:
     snr["design_area_factor"] = config.design_area
     snr["design_mismatch_trimmed"] = mc_snr(design, trim=True)
     if config.calibration_dies:
-        snr["design_calibrated"] = calibrated_snr(design, u, refs, die_keys, config)
+        snr["design_calibrated"] = calibrated_snr(design, u, refs, k_dies, config)
     energy = {}
     for s in config.energy_scales:
         o = scaled_energy(design, s)
@@ -289,7 +292,7 @@ def run(config: Config, inputs) -> BenchOutput:
     spin_ref = odometry_closed_form(spin[0], dt=config.dt)
 
     def spin_error(o):
-        pose = monte_carlo(jax.tree.map(lambda x: x[None], o), spin, config.dt, k_noise[None])
+        pose = monte_carlo(o, spin, config.dt, key=k_noise, dies=nominal(o))
         return float(jnp.abs(pose[0, 0, -1, 2] - spin_ref[-1, 2]))
 
     currents = {}

@@ -38,9 +38,10 @@ from system._montecarlo import (
     command_sequences,
     device_mesh,
     draw_dies,
-    monte_carlo,
+    monte_carlo_keys,
     shard_dies,
     sharded_monte_carlo,
+    simulate_dies,
 )
 from system._reference import simulate_scipy
 
@@ -117,13 +118,14 @@ class Config:
 
 
 def _compiled_mc(dies, u, dt, keys):
-    """(a no-argument call of :func:`monte_carlo` compiled for these inputs, compile s).
+    """(a no-argument call of :func:`simulate_dies`, the Monte Carlo's kernel, compiled for
+    these inputs, compile s).
 
-    Compiling ahead of time also fills ``monte_carlo``'s own cache, so a later call with
+    Compiling ahead of time also fills ``simulate_dies``'s own cache, so a later call with
     inputs of the same shapes and shardings (e.g. :func:`sharded_monte_carlo`) reuses it."""
     t0 = time.perf_counter()
-    executable = monte_carlo.lower(dies, u, dt, keys).compile()
-    return (lambda: executable(dies, u, dt, keys)), time.perf_counter() - t0
+    executable = simulate_dies.lower(dies, u, dt, keys=keys).compile()
+    return (lambda: executable(dies, u, dt, keys=keys)), time.perf_counter() - t0
 
 
 def _compiled(fn, *args):
@@ -162,23 +164,26 @@ def _measure(call, compile_s, instances, steps, min_run_s):
     return point, out
 
 
-def _point_inputs(odometer, die_keys, u, dt, points, dies=None):
+def _point_inputs(odometer, key, u, dt, points, dies=None):
     """Inputs of each (instances, steps) point: the first dies of one batch drawn once (so
-    every point sees the same dies), the first commands of one sequence."""
+    every point sees the same dies) and their noise keys, as :func:`monte_carlo_keys` gives
+    them for ``key``, and the first commands of one sequence."""
     n_max = max(n for n, _ in points)
-    dies = draw_dies(odometer, die_keys[:n_max]) if dies is None else dies
+    mismatch_keys, noise_keys = monte_carlo_keys(key, n_max)
+    dies = draw_dies(odometer, mismatch_keys) if dies is None else dies
     return {
-        (n, k): (jax.tree.map(lambda x, n=n: x[:n], dies), u[:, :k], dt, die_keys[:n])
+        (n, k): (jax.tree.map(lambda x, n=n: x[:n], dies), u[:, :k], dt, noise_keys[:n])
         for n, k in points
     }
 
 
-def scaling(odometer, die_keys, u, dt, points, *, min_run_s=0.2, workers=2):
-    """Cost of :func:`monte_carlo` at each (instances, steps) of ``points``.
+def scaling(odometer, key, u, dt, points, *, min_run_s=0.2, workers=2):
+    """Cost of :func:`monte_carlo` (its simulation; the dies are drawn once, outside the
+    timing) at each (instances, steps) of ``points``.
 
     Args:
-        odometer: the nominal computer; the dies are ``odometer.mismatch(key=k)``.
-        die_keys: at least max(instances) keys (mismatch and noise of each die).
+        odometer: the nominal computer the dies are drawn from.
+        key: the Monte Carlo's key (mismatch and noise, see :func:`monte_carlo_keys`).
         u: (1, K, 2) duty cycles, K >= max(steps); a point uses the first ``steps``.
         dt: world s per command.
         points: (instances, steps) pairs.
@@ -190,11 +195,11 @@ def scaling(odometer, die_keys, u, dt, points, *, min_run_s=0.2, workers=2):
         instance_steps_per_s}} (s and 1/s);
         every executable is compiled before any is timed, so runs see an idle machine.
     """
-    return _measure_points(_build_points(odometer, die_keys, u, dt, points, workers), min_run_s)
+    return _measure_points(_build_points(odometer, key, u, dt, points, workers), min_run_s)
 
 
-def _build_points(odometer, die_keys, u, dt, points, workers=2, pool=None, dies=None):
-    inputs = _point_inputs(odometer, die_keys, u, dt, sorted(set(points)), dies)
+def _build_points(odometer, key, u, dt, points, workers=2, pool=None, dies=None):
+    inputs = _point_inputs(odometer, key, u, dt, sorted(set(points)), dies)
     if pool is None:
         with ThreadPoolExecutor(workers) as own:
             jobs = {p: own.submit(_compiled_mc, *a) for p, a in inputs.items()}
@@ -317,11 +322,10 @@ def sharded_probe(instances, steps, dt, seed, min_run_s=0.0, ready=None):
     odometer = AnalogOdometer.thesis()
     k_u, k_dies = jax.random.split(jax.random.key(seed))
     u = command_sequences(k_u, 1, steps)
-    keys = jax.random.split(k_dies, instances)
     mesh = device_mesh()
     # Drawn exactly as sharded_monte_carlo draws them, so its call below is a cache hit.
-    spread_keys = shard_dies(keys, mesh)
-    spread = (shard_dies(draw_dies(odometer, spread_keys), mesh), spread_keys)
+    mismatch_keys, noise_keys = shard_dies(monte_carlo_keys(k_dies, instances), mesh)
+    spread = (shard_dies(draw_dies(odometer, mismatch_keys), mesh), noise_keys)
     one = jax.device_put(spread, jax.devices()[0])
     with ThreadPoolExecutor(2) as pool:
         jobs = [pool.submit(_compiled_mc, d, u, dt, k) for d, k in (one, spread)]
@@ -329,7 +333,7 @@ def sharded_probe(instances, steps, dt, seed, min_run_s=0.0, ready=None):
     if ready is not None:
         ready()
     (r_one, p_one), (r_all, p_all) = (_measure(*b, instances, steps, min_run_s) for b in built)
-    p_api = sharded_monte_carlo(odometer, u, dt, keys, mesh)
+    p_api = sharded_monte_carlo(odometer, u, dt, key=k_dies, n_dies=instances, mesh=mesh)
     p_one = np.asarray(p_one)
     diffs = [float(np.max(np.abs(np.asarray(p) - p_one))) for p in (p_all, p_api)]
     return {
@@ -472,18 +476,18 @@ def _run(config, probe):
     odometer = AnalogOdometer.thesis()
     points = config.points()
     n_dies = max(config.grad_dies, *(n for n, _ in points))
-    die_keys = jax.random.split(k_dies, n_dies)
+    mismatch_keys, _ = monte_carlo_keys(k_dies, n_dies)
     u = command_sequences(k_u, 1, max(k for _, k in points))
     u_grad = command_sequences(k_grad, config.grad_sequences, config.grad_steps)
     # One draw (one compiled program) serves the sweep and the gradient's dies.
-    dies = draw_dies(odometer, die_keys)
+    dies = draw_dies(odometer, mismatch_keys)
     grad_dies = jax.tree.map(lambda x: x[: config.grad_dies], dies)
     t0 = time.perf_counter()
     with ThreadPoolExecutor(config.compile_workers) as pool:
         # The gradients compile first: they need no die sweep, so they overlap its draw.
         grad_jobs = _build_grad(odometer, u_grad[0], config.dt, pool)
         batched_jobs = _build_batched_grad(grad_dies, u_grad, config.dt, pool)
-        built = _build_points(odometer, die_keys, u, config.dt, points, pool=pool, dies=dies)
+        built = _build_points(odometer, k_dies, u, config.dt, points, pool=pool, dies=dies)
         for job in [*built.values(), *grad_jobs, *batched_jobs]:
             job.result()
     compile_phase_s = time.perf_counter() - t0

@@ -32,6 +32,7 @@ from system._montecarlo import (
     device_mesh,
     draw_dies,
     monte_carlo,
+    monte_carlo_keys,
     sharded_monte_carlo,
 )
 from system._odometer import (
@@ -71,6 +72,7 @@ __all__ = [
     "device_mesh",
     "draw_dies",
     "monte_carlo",
+    "monte_carlo_keys",
     "motor_map",
     "nees",
     "nis",

@@ -1,10 +1,15 @@
 """Monte Carlo over dies of the analog odometry computer, on one device or many.
 
-``monte_carlo(dies, u, dt, keys)`` runs every die (a computer batched over a leading axis,
-e.g. :func:`draw_dies`) on every command sequence, each die with its own transient-noise
-key. :func:`sharded_monte_carlo` does the same with the die axis spread over a
-:class:`jax.sharding.Mesh` of all JAX devices, so a user with many devices scales out
-without new code; each die is computed as in the unsharded run.
+``monte_carlo(odometer, u, dt, key=key, n_dies=n)`` draws ``n`` mismatched dies from the
+nominal computer and runs each on every command sequence under its own transient noise.
+:func:`sharded_monte_carlo` takes the same arguments (and a mesh) and differs only in
+placing the die axis over a :class:`jax.sharding.Mesh` of all JAX devices, so a user with
+many devices scales out without new code; each die is computed as in the unsharded run.
+
+One ``key`` seeds a run: :func:`monte_carlo_keys` splits it into a mismatch key and a noise
+key, so the dies' mismatch and their noise are independent streams, and dies drawn (and,
+say, trimmed) by the caller from the mismatch keys run under the same noise as the dies the
+helpers draw themselves (``dies=``).
 """
 
 import equinox as eqx
@@ -27,9 +32,24 @@ def command_sequences(key, n_sequences, n_commands):
     return jax.random.uniform(key, (n_sequences, n_commands, 2), minval=-1.0, maxval=1.0)
 
 
-def _poses(dies, u, dt, keys):
-    """(dies, sequences, K+1, 3) poses; die ``i`` runs every sequence ``j`` of ``u``
-    (sequences, K, 2) under transient noise keyed ``fold_in(keys[i], j)``."""
+def monte_carlo_keys(key, n_dies):
+    """(mismatch keys, noise keys), (n_dies,) each: the two streams of a run seeded ``key``.
+
+    ``key`` is split into a mismatch and a noise key, each then into one key per die. Die
+    ``i`` of :func:`monte_carlo` is ``odometer.mismatch(key=mismatch_keys[i])`` under noise
+    ``noise_keys[i]``: draw dies from the mismatch keys to pass them as ``dies=``.
+    """
+    _check_count(n_dies)
+    k_mismatch, k_noise = jax.random.split(key)
+    return jax.random.split(k_mismatch, n_dies), jax.random.split(k_noise, n_dies)
+
+
+@eqx.filter_jit
+def simulate_dies(dies, u, dt, *, keys):
+    """(dies, sequences, K+1, 3) world poses (m, m, rad): die ``i`` of ``dies`` (batched over
+    a leading axis) runs every sequence ``j`` of ``u`` (sequences, K, 2), ``dt`` world s per
+    command, under transient noise keyed ``fold_in(keys[i], j)``. The kernel of
+    :func:`monte_carlo`, jitted."""
 
     def die(o, k):
         return jax.vmap(lambda uu, j: o.simulate(uu, dt, key=jax.random.fold_in(k, j)).pose)(
@@ -39,12 +59,46 @@ def _poses(dies, u, dt, keys):
     return jax.vmap(die)(dies, keys)
 
 
-@eqx.filter_jit
-def monte_carlo(dies, u, dt, keys):
-    """Jitted Monte Carlo: ``dies`` (batched over a leading axis, e.g. from :func:`draw_dies`),
-    ``u`` (sequences, K, 2) duty cycles, ``dt`` world s per command, one key per die ->
-    (dies, sequences, K+1, 3) world poses (m, m, rad). See :func:`_poses` for the keys."""
-    return _poses(dies, u, dt, keys)
+def _check_count(n_dies):
+    if isinstance(n_dies, bool) or not isinstance(n_dies, int | np.integer) or n_dies < 1:
+        raise ValueError(f"n_dies must be a positive Python int; got {n_dies!r}")
+
+
+def _die_count(n_dies, dies):
+    if dies is None:
+        if n_dies is None:
+            raise ValueError("give n_dies (dies drawn here) or dies (drawn already)")
+        _check_count(n_dies)
+        return int(n_dies)
+    n = int(jax.tree.leaves(eqx.filter(dies, eqx.is_array))[0].shape[0])
+    if n_dies is not None and n_dies != n:
+        raise ValueError(f"n_dies ({n_dies!r}) must be the dies' leading axis ({n})")
+    return n
+
+
+def _run(odometer, u, dt, key, n_dies, dies, place):
+    mismatch_keys, noise_keys = place(monte_carlo_keys(key, _die_count(n_dies, dies)))
+    dies = draw_dies(odometer, mismatch_keys) if dies is None else dies
+    return simulate_dies(place(dies), jnp.asarray(u, dtype=float), dt, keys=noise_keys)
+
+
+def monte_carlo(odometer, u, dt, *, key, n_dies=None, dies=None):
+    """Monte Carlo over dies and transient noise: (dies, sequences, K+1, 3) world poses.
+
+    Args:
+        odometer: the nominal (unbatched) computer the dies are drawn from.
+        u: duty cycles (sequences, K, 2), the same for every die.
+        dt: world s per command.
+        key: the run's key, split into mismatch and noise (:func:`monte_carlo_keys`).
+        n_dies: how many dies to draw from ``odometer``.
+        dies: instead, dies drawn already (leading die axis: trimmed, calibrated, or the
+            nominal repeated for noise alone); they run under the noise keys of ``key``,
+            as drawn dies would, and ``odometer`` is not used.
+
+    Returns:
+        (dies, sequences, K+1, 3) poses (m, m, rad); see :func:`simulate_dies`.
+    """
+    return _run(odometer, u, dt, key, n_dies, dies, lambda tree: tree)
 
 
 def device_mesh(devices=None):
@@ -58,27 +112,16 @@ def shard_dies(tree, mesh):
     return jax.device_put(tree, NamedSharding(mesh, PartitionSpec(DIE_AXIS)))
 
 
-def sharded_monte_carlo(odometer, u, dt, keys, mesh=None):
-    """:func:`monte_carlo` of the dies ``odometer.mismatch(k)`` for ``k`` in ``keys``, with the
-    die axis sharded over ``mesh`` (default: every JAX device), so many devices share the
-    batch with no other change of code. Each die is computed as in the unsharded run.
-
-    Args:
-        odometer: the nominal (unbatched) computer; dies are drawn from it.
-        u: duty cycles (sequences, K, 2), the same for every die.
-        dt: world s per command.
-        keys: (dies,) keys, mismatch and noise of each die; dies a multiple of the mesh size.
-        mesh: a :class:`jax.sharding.Mesh` with a ``"dies"`` axis (see :func:`device_mesh`).
-
-    Returns:
-        (dies, sequences, K+1, 3) poses, sharded over the mesh along the die axis.
-    """
+def sharded_monte_carlo(odometer, u, dt, *, key, n_dies=None, dies=None, mesh=None):
+    """:func:`monte_carlo` with the die axis sharded over ``mesh`` (a
+    :class:`jax.sharding.Mesh` with a ``"dies"`` axis, see :func:`device_mesh`; default:
+    every JAX device). The same arguments and the same poses, die by die; the number of
+    dies must be a multiple of the mesh size. The poses come back sharded along the die
+    axis."""
     mesh = device_mesh() if mesh is None else mesh
     if DIE_AXIS not in mesh.axis_names:
         raise ValueError(f"mesh must have a {DIE_AXIS!r} axis; got axes {mesh.axis_names}")
-    n, size = int(keys.shape[0]), int(mesh.shape[DIE_AXIS])
+    n, size = _die_count(n_dies, dies), int(mesh.shape[DIE_AXIS])
     if n % size:
-        raise ValueError(f"keys must hold a multiple of the {size} devices of the mesh; got {n}")
-    keys = shard_dies(keys, mesh)
-    dies = shard_dies(draw_dies(odometer, keys), mesh)
-    return monte_carlo(dies, jnp.asarray(u, float), dt, keys)
+        raise ValueError(f"dies must be a multiple of the {size} devices of the mesh; got {n}")
+    return _run(odometer, u, dt, key, n_dies, dies, lambda tree: shard_dies(tree, mesh))

@@ -47,7 +47,7 @@ def test_snr_pools_sequences_like_position_snr(odometer):
     u = bench.command_sequences(jax.random.key(0), 2, 5)
     refs = jax.vmap(odometry_closed_form)(u)
     batch = jax.tree.map(lambda x: x[None], odometer)
-    poses = bench.monte_carlo(batch, u, 0.5, jax.random.key(1)[None])
+    poses = bench.monte_carlo(odometer, u, 0.5, key=jax.random.key(1), dies=batch)
     snr = bench.snr_of(poses, refs)[0]
     each = np.array([float(position_snr(poses[0, i], refs[i])) for i in range(2)])
     assert_close(snr, 1.0 / np.sqrt(np.mean(1.0 / each**2)), rtol=1e-12)
@@ -95,15 +95,15 @@ def test_tiny_run_has_the_documented_keys():
 
 
 def test_trimming_a_die_restores_its_nominal_motor_map_and_helps(odometer):
-    keys = jax.random.split(jax.random.key(5), 4)
+    key = jax.random.key(5)
+    keys, _ = bench.monte_carlo_keys(key, 4)
     u = bench.command_sequences(jax.random.key(6), 2, 8)
     refs = jax.vmap(odometry_closed_form)(u)
-    dies = jax.vmap(lambda k: odometer.mismatch(key=k))(keys)
-    trimmed = bench._trimmed_dies(odometer, keys)  # the same draws, trimmed in one compile
+    trimmed = bench._trimmed_dies(odometer, keys)  # the Monte Carlo's draws, trimmed
     one = jax.tree.map(lambda x: x[0], trimmed)
     duty = {"u_left": jnp.array([1.0, 0.0, -0.5]), "u_right": jnp.array([0.0, 1.0, 0.7])}
     for line in ("i_v", "i_omega"):  # the drive currents are the nominal ones again
         assert_close(one.evaluate(duty)[line], odometer.evaluate(duty)[line], rtol=1e-9, atol=1e-20)
-    raw = bench.snr_of(bench.monte_carlo(dies, u, 0.5, keys), refs)
-    fixed = bench.snr_of(bench.monte_carlo(trimmed, u, 0.5, keys), refs)
+    raw = bench.snr_of(bench.monte_carlo(odometer, u, 0.5, key=key, n_dies=4), refs)
+    fixed = bench.snr_of(bench.monte_carlo(odometer, u, 0.5, key=key, dies=trimmed), refs)
     assert float(jnp.median(fixed)) > 1.5 * float(jnp.median(raw))

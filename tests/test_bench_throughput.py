@@ -4,6 +4,7 @@ numbers against direct computation from the same data. Timings are never asserte
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import assert_close
@@ -11,7 +12,7 @@ from jax.sharding import Mesh
 
 from benches import throughput as bench
 from benches._report import write_outputs
-from system import AnalogOdometer
+from system import AnalogOdometer, monte_carlo, monte_carlo_keys, sharded_monte_carlo
 
 DT = 0.5  # world s per command
 
@@ -30,9 +31,9 @@ def tiny():
 
 @pytest.fixture(scope="module")
 def batch(odometer, tiny):
-    keys = jax.random.split(jax.random.key(3), 2)
+    key = jax.random.key(3)
     u = bench.command_sequences(jax.random.key(4), 1, 2)
-    return keys, u, bench.draw_dies(odometer, keys)
+    return key, u, monte_carlo(odometer, u, DT, key=key, n_dies=2)
 
 
 def test_tiny_run_has_the_documented_keys(tiny, tmp_path):
@@ -107,32 +108,60 @@ def test_configs_cap_the_work_of_big_batches():
     assert bench.Config.quick().shard_devices == 0  # quick leaves the child process out
 
 
-def test_monte_carlo_is_each_die_run_alone(batch):
-    keys, u, dies = batch
-    poses = bench.monte_carlo(dies, u, DT, keys)
+def test_monte_carlo_is_each_die_run_alone(odometer, batch):
+    key, u, poses = batch
     assert poses.shape == (2, 1, 3, 3)
-    alone = eqx.filter_jit(lambda d, k: d.simulate(u[0], DT, key=jax.random.fold_in(k, 0)).pose)
+    mismatch_keys, noise_keys = monte_carlo_keys(key, 2)
+    alone = eqx.filter_jit(
+        lambda km, kn: odometer.mismatch(key=km).simulate(u[0], DT, key=jax.random.fold_in(kn, 0))
+    )
     for i in range(2):
-        die = jax.tree.map(lambda x, i=i: x[i], dies)
         # Batched and single graphs compile to different kernels: rounding only (m, rad).
-        assert_close(poses[i, 0], alone(die, keys[i]), rtol=0, atol=1e-12)
+        assert_close(poses[i, 0], alone(mismatch_keys[i], noise_keys[i]).pose, rtol=0, atol=1e-12)
     # Noise and mismatch are on: the two dies differ from each other.
     assert float(np.max(np.abs(poses[0] - poses[1]))) > 1e-9
 
 
+def test_monte_carlo_splits_mismatch_from_noise(odometer, batch):
+    key, u, poses = batch
+    mismatch_keys, noise_keys = monte_carlo_keys(key, 2)
+    pairs = zip(jax.random.key_data(mismatch_keys), jax.random.key_data(noise_keys), strict=True)
+    assert not any(np.array_equal(m, n) for m, n in pairs)  # two streams per die
+    # Dies drawn by the caller from the mismatch keys run under the same noise.
+    dies = bench.draw_dies(odometer, mismatch_keys)
+    given = monte_carlo(odometer, u, DT, key=key, dies=dies)
+    assert_close(given, poses, rtol=0, atol=1e-12)
+    # The nominal die repeated: noise alone, one stream per die.
+    nominal = jax.tree.map(lambda x: jnp.stack([x, x]), odometer)
+    noise_only = monte_carlo(odometer, u, DT, key=key, dies=nominal)
+    assert float(np.max(np.abs(noise_only[0] - noise_only[1]))) > 0.0
+
+
+def test_monte_carlo_needs_one_die_count(odometer, batch):
+    key, u, _ = batch
+    with pytest.raises(ValueError, match="n_dies"):
+        monte_carlo(odometer, u, DT, key=key)
+    with pytest.raises(ValueError, match="n_dies"):
+        monte_carlo(odometer, u, DT, key=key, n_dies=0)
+    dies = bench.draw_dies(odometer, monte_carlo_keys(key, 2)[0])
+    with pytest.raises(ValueError, match="leading axis"):
+        monte_carlo(odometer, u, DT, key=key, n_dies=3, dies=dies)
+
+
 def test_sharded_run_equals_unsharded_on_one_device(odometer, batch):
-    keys, u, dies = batch
+    key, u, poses = batch
     mesh = bench.device_mesh()
-    sharded = bench.sharded_monte_carlo(odometer, u, DT, keys, mesh)
+    sharded = sharded_monte_carlo(odometer, u, DT, key=key, n_dies=2, mesh=mesh)
     # The same per-die arithmetic on one device: equal to rounding (expected bit for bit).
-    assert_close(sharded, bench.monte_carlo(dies, u, DT, keys), rtol=0, atol=1e-12)
+    assert_close(sharded, poses, rtol=0, atol=1e-12)
     assert sharded.sharding.device_set == set(jax.devices())
 
 
 def test_sharding_rejects_a_mesh_without_the_die_axis(odometer, batch):
-    keys, u, _ = batch
+    key, u, _ = batch
+    mesh = Mesh(np.array(jax.devices()), ("x",))
     with pytest.raises(ValueError, match="'dies' axis"):
-        bench.sharded_monte_carlo(odometer, u, DT, keys, Mesh(np.array(jax.devices()), ("x",)))
+        sharded_monte_carlo(odometer, u, DT, key=key, n_dies=2, mesh=mesh)
     with pytest.raises(ValueError, match="multiple of devices"):
         bench.ShardedProbe(3, 2, DT, 0, devices=2)
 
