@@ -135,8 +135,8 @@ def mismatch_errors(shaper, keys, process=None, theta=None) -> ShaperError:
 
 def tune_shaper_robust(
     shaper,
-    key,
     *,
+    key,
     n_draws=128,
     process=None,
     theta=None,

@@ -143,7 +143,7 @@ def shaper_section(cls, config, key):
     optimizer = None if config.robust_lbfgs else optax.adam(1e-3)
     robust = tune_shaper_robust(
         thesis,
-        k_robust,
+        key=k_robust,
         n_draws=config.robust_draws,
         steps=config.robust_steps,
         optimizer=optimizer,
