@@ -25,6 +25,7 @@ from system._montecarlo import (
     device_mesh,
     draw_dies,
     monte_carlo,
+    monte_carlo_keys,
     sharded_monte_carlo,
 )
 from system._netlist import Bundle, Connection, Junction, Netlist, Node, Tap, tap
@@ -58,6 +59,7 @@ __all__ = [
     "device_mesh",
     "draw_dies",
     "monte_carlo",
+    "monte_carlo_keys",
     "scaled_area",
     "scaled_currents",
     "scaled_energy",

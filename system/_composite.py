@@ -65,7 +65,7 @@ class Composite(analog.Block):
         table |= {n: int(jnp.size(c)) for n, c in self._own_bias_currents().items()}
         return table
 
-    def mismatch(self, key, process=None):
+    def mismatch(self, process=None, *, key):
         """A die drawn from ``key`` in one random draw (see :meth:`mismatch_from`)."""
         return analog.mismatch(key, self, process)
 

@@ -334,7 +334,10 @@ def test_mul_matches_apytypes_and_commutes(case, rounding, overflow):
     got = digital.mul(a, b, out, rounding=rounding, overflow=overflow)
     # The exact oracle: the product of Python integers, rounded and fitted exactly.
     scale = Fraction(1 << out.frac, 1 << (fa.frac + fb.frac))
-    exact = [fit(round_exact(x * y * scale, rounding), out, overflow) for x, y in zip(ra, rb)]
+    exact = [
+        fit(round_exact(x * y * scale, rounding), out, overflow)
+        for x, y in zip(ra, rb, strict=True)
+    ]
     want = ([r for r, _ in exact], [f for _, f in exact])
     assert_matches(got, want, f"{fa} * {fb} -> {out}")
     # apytypes too, where its cast stays within 64 bits: a wide product cast to more
