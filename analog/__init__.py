@@ -51,6 +51,7 @@ from analog._rng import (  # noqa: E402
 from analog._shaper import CosineShaper, SineShaper, TanhSumShaper  # noqa: E402
 from analog._tuning import (  # noqa: E402
     ShaperError,
+    angle_grid,
     fitting_error,
     mismatch_errors,
     trim_multiplier,
@@ -85,6 +86,7 @@ __all__ = [
     "SineShaper",
     "TanhSumShaper",
     "ThermalNoiseRNG",
+    "angle_grid",
     "degenerate",
     "draw_normals",
     "droop_rate_from_leakage",

@@ -20,13 +20,11 @@ from analog import (
     GilbertMultiplier,
     ModulusReset,
     SineShaper,
-    moscap_side_m,
-    size_capacitance,
-)
-from analog._tuning import (
     angle_grid,
     fitting_error,
     mismatch_errors,
+    moscap_side_m,
+    size_capacitance,
     trimmed_mismatch_errors,
     tune_shaper,
     tune_shaper_robust,

@@ -135,7 +135,7 @@ def _run_all(filt, runs, keys):
 # separately compiled) batched operations.
 @functools.partial(jax.jit, static_argnums=0)
 def _simulate_runs(scenario, keys):
-    return jax.vmap(lambda k: simulate_scenario(scenario, k))(keys)
+    return jax.vmap(lambda k: simulate_scenario(k, scenario))(keys)
 
 
 @eqx.filter_jit
@@ -284,7 +284,7 @@ def long_run_min_eig(filt, scenario, steps, key):
     long = replace(scenario, n_commands=steps, truth_substeps=1)
     k_u, k_run = jax.random.split(key)
     u = circling_commands(k_u, steps)
-    run = simulate_scenario(long, k_run, u=u)
+    run = simulate_scenario(k_run, long, u=u)
     result = eqx.filter_jit(lambda f, r: f.run(r, key=key))(filt, run)
     return {
         "steps": steps,

@@ -37,7 +37,7 @@ import numpy as np
 
 import digital
 import robot
-from analog._constants import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
+from analog import BOLTZMANN, ELECTRON_CHARGE, ROOM_TEMPERATURE
 from benches import odometry as odometry_bench
 from benches import published
 from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render

@@ -16,16 +16,18 @@ from analog import fit, tune_shaper
 from benches import published
 from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from robot import odometry_closed_form, position_snr
-from system import AnalogOdometer
-from system._calibration import (
+from system import (
+    AnalogOdometer,
     calibrate_dies,
+    command_sequences,
     compensate_residual,
+    monte_carlo,
+    monte_carlo_keys,
     scaled_area,
     scaled_currents,
     scaled_energy,
     trim_die,
 )
-from system._montecarlo import command_sequences, monte_carlo, monte_carlo_keys
 
 V_DD = published.SUPPLY_V.value  # V
 THESIS_BIAS_COUNT = published.BIAS_CURRENT_COUNT.value
@@ -70,7 +72,7 @@ class Config:
             n_dies=16,
             area_factors=(1,),
             energy_scales=(1.0,),
-            current_scales=(10.0,),
+            current_scales=(0.1, 10.0),  # one valid design, one the shapers' model refuses
             substep_counts=(8,),
             calibration_dies=0,
             tune_dies=1,
@@ -85,7 +87,7 @@ class Config:
             n_dies=4,
             area_factors=(1,),
             energy_scales=(1.0,),
-            current_scales=(10.0,),
+            current_scales=(0.1, 10.0),
             substep_counts=(4,),
             calibration_dies=2,
             calibration_sequences=1,
@@ -300,8 +302,12 @@ def run(config: Config, inputs) -> BenchOutput:
 
     currents = {}
     for s in config.current_scales:
-        o = scaled_currents(design, s)
         t = t_op / s
+        try:
+            o = scaled_currents(design, s)
+        except ValueError as refused:  # the design leaves the blocks' model (e.g. IC > 10)
+            currents[f"{s:g}"] = {"operation_time_s": t, "refused": str(refused)}
+            continue
         currents[f"{s:g}"] = {
             "operation_time_s": t,
             "sum_bias_currents_a": float(jnp.sum(o.bias_currents())),
@@ -425,12 +431,13 @@ CURRENT_TABLE = TableSpec(
     "a faster computation)",
     (
         Column("current scale", "@"),
-        Column("sum of bias currents (A)", "sum_bias_currents_a"),
+        Column("sum of bias currents (A)", "sum_bias_currents_a", missing=None),
         Column("operation time (s)", "operation_time_s"),
-        Column("energy (J)", "energy_j"),
-        Column("SNR nominal", "snr_nominal"),
-        Column("SNR mismatch p50", "snr_mismatch_trimmed.p50"),
-        Column("heading error after the spin (rad)", "spin_heading_error_rad"),
+        Column("energy (J)", "energy_j", missing=None),
+        Column("SNR nominal", "snr_nominal", missing="refused"),
+        Column("SNR mismatch p50", "snr_mismatch_trimmed.p50", missing=None),
+        Column("heading error after the spin (rad)", "spin_heading_error_rad", missing=None),
+        Column("design refused", "refused", missing=""),
     ),
     (Each("snr_by_current_scale"),),
 )

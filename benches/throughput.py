@@ -35,8 +35,8 @@ import numpy as np
 from benches._machine import exclusive
 from benches._report import At, BenchOutput, Column, Each, Row, TableSpec, render
 from robot import odometry_closed_form
-from system import AnalogOdometer
-from system._montecarlo import (
+from system import (
+    AnalogOdometer,
     command_sequences,
     device_mesh,
     draw_dies,
@@ -44,8 +44,8 @@ from system._montecarlo import (
     shard_dies,
     sharded_monte_carlo,
     simulate_dies,
+    simulate_scipy,
 )
-from system._reference import simulate_scipy
 
 PROBE_FLAG = "--sharded-probe"
 READY = "compiled"  # what the probe child prints before it waits to time

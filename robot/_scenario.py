@@ -132,8 +132,9 @@ def circling_commands(key, n_commands):
     )
 
 
-def simulate_scenario(scenario, key, u=None):
-    """Draw a ground-truth run of ``scenario`` from ``key`` (jit/vmap over keys work).
+def simulate_scenario(key, scenario, u=None):
+    """Draw a ground-truth run of ``scenario`` from ``key`` (jit/vmap over keys work; the
+    key comes first, as in every drawing function).
 
     ``u`` (K, 2) overrides the random commands (K must equal ``n_commands``).
     """

@@ -26,7 +26,9 @@ from system._montecarlo import (
     draw_dies,
     monte_carlo,
     monte_carlo_keys,
+    shard_dies,
     sharded_monte_carlo,
+    simulate_dies,
 )
 from system._netlist import Bundle, Connection, Junction, Netlist, Node, Tap, tap
 from system._odometer import (
@@ -35,6 +37,7 @@ from system._odometer import (
     NodeTrace,
     OdometerState,
 )
+from system._reference import simulate_scipy
 
 __all__ = [
     "NETLIST",
@@ -63,7 +66,10 @@ __all__ = [
     "scaled_area",
     "scaled_currents",
     "scaled_energy",
+    "shard_dies",
     "sharded_monte_carlo",
+    "simulate_dies",
+    "simulate_scipy",
     "tap",
     "trim_die",
 ]

@@ -6,6 +6,11 @@ relative size of shot noise and kT/C), :func:`scaled_currents` (currents at fixe
 capacitance, so operation time at fixed energy), :func:`compensate_residual` (the comparator
 thresholds that make each wrap exactly one turn).
 
+Every design transform validates what it builds (:func:`analog.validate`: every block's
+construction checks on the new values, e.g. a shaper pushed past IC = 10 by
+``scaled_currents`` is refused); under ``jit`` the values are traced and the blocks'
+flags report instead.
+
 Calibration (one die -> the same die with its trims set), each step something a tester
 can do with the chip's own trim DACs: :func:`trim_die` sets every trim by a closed form or
 a least-squares fit of the block's static map; :func:`calibrate_dies` then refines the
@@ -18,7 +23,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from analog import fit, fitting_error, trim_multiplier, trim_tail_currents
+from analog import fit, fitting_error, trim_multiplier, trim_tail_currents, validate
 from robot import odometry_closed_form
 
 MULTIPLIERS = (("mult_x", "cosine"), ("mult_y", "sine"))  # (multiplier, its shaper input)
@@ -39,7 +44,7 @@ def scaled_area(odometer, factor):
             odometer,
             (p(odometer).w_m * s, p(odometer).l_m * s),
         )
-    return odometer
+    return validate(odometer)
 
 
 def scaled_energy(odometer, scale):
@@ -57,7 +62,7 @@ def scaled_energy(odometer, scale):
         )
     for name in ("theta", "x", "y"):
         o = scaled(o, lambda m, n=name: (getattr(m, n).c_farad, getattr(m, n).i_bias_amp))
-    return scaled(o, lambda m: (m.reset.i_bias_comparator, m.reset.i_bias_buffer))
+    return validate(scaled(o, lambda m: (m.reset.i_bias_comparator, m.reset.i_bias_buffer)))
 
 
 def scaled_currents(odometer, scale):
@@ -74,7 +79,7 @@ def scaled_currents(odometer, scale):
             o,
             (getattr(odometer, name).c_farad, getattr(odometer, name).tau_scale * scale),
         )
-    return o
+    return validate(o)
 
 
 def compensate_residual(odometer):
@@ -86,11 +91,12 @@ def compensate_residual(odometer):
     """
     r = odometer.reset
     period = odometer.sine.angle_map.v_per_turn
-    return eqx.tree_at(
+    out = eqx.tree_at(
         lambda o: (o.reset.v_max, o.reset.v_min),
         odometer,
         (r.v_reset + r.v_residual + period, r.v_reset - r.v_residual - period),
     )
+    return validate(out)
 
 
 def trim_die(die, nominal):

@@ -26,7 +26,7 @@ def filt():
 @pytest.fixture(scope="module")
 def runs():
     keys = jax.random.split(jax.random.key(11), 4)
-    return jax.vmap(lambda k: simulate_scenario(SHORT, k))(keys)
+    return jax.vmap(lambda k: simulate_scenario(k, SHORT))(keys)
 
 
 def _one(runs, i):
@@ -166,7 +166,7 @@ def test_p_positive_definite_long_run():
     f = AnalogEKF.from_scenario(sc, n_substeps=8, p_pos=0.02, p_theta=0.4)
     half = jax.random.uniform(jax.random.key(9), (sc.n_commands // 2, 2), minval=-1, maxval=1)
     u = jnp.stack([half, -half], axis=1).reshape(-1, 2)
-    res = f.run(simulate_scenario(sc, jax.random.key(5), u=u))
+    res = f.run(simulate_scenario(jax.random.key(5), sc, u=u))
     diag = res.diagnostics
     assert int(diag.railed) == 0 and int(diag.clipped) == 0 and int(diag.cov_railed) == 0
     assert float(res.min_eig) > 0

@@ -8,9 +8,10 @@ import pytest
 
 import analog
 import digital
+import robot
 import system
 
-PACKAGES = (analog, system, digital)
+PACKAGES = (analog, robot, digital, system)
 DRAWS = (
     analog.mismatch,
     analog.white_noise,
@@ -21,10 +22,10 @@ DRAWS = (
     analog.step_normals,
     system.command_sequences,
     system.monte_carlo_keys,
+    robot.simulate_scenario,
+    robot.random_commands,
+    robot.circling_commands,
 )
-# Draws whose key is not yet first: the scenario's truth run, ``simulate(scenario, key)``,
-# waits for the filters' restructuring (its module moves) to become ``(key, scenario)``.
-PENDING = {"system.simulate"}
 RETIRED = ("dt_s", "h")  # one name for the time step: dt
 
 
@@ -87,7 +88,7 @@ def test_methods_take_their_key_keyword_only(name, fn):
 @pytest.mark.parametrize(("name", "fn"), FUNCTIONS, ids=[n for n, _ in FUNCTIONS])
 def test_functions_take_the_key_first_or_keyword_only(name, fn):
     params = inspect.signature(fn).parameters
-    if "key" in params and fn not in DRAWS and name not in PENDING:
+    if "key" in params and fn not in DRAWS:
         assert params["key"].kind is inspect.Parameter.KEYWORD_ONLY, name
     for retired in RETIRED:
         assert retired not in params, f"{name}({retired}=...): the time step is dt"

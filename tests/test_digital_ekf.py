@@ -79,7 +79,7 @@ def reference_ekf(scenario, run, n=None, min_range=1e-3):
 
 
 def _runs(scenario, seed, n):
-    return jax.vmap(lambda k: simulate_scenario(scenario, k))(
+    return jax.vmap(lambda k: simulate_scenario(k, scenario))(
         jax.random.split(jax.random.key(seed), n)
     )
 
@@ -128,7 +128,7 @@ def _circling(seed, n, n_runs):
 
     def one(k):
         k_u, k_run = jax.random.split(k)
-        return simulate_scenario(sc, k_run, u=circling_commands(k_u, n))
+        return simulate_scenario(k_run, sc, u=circling_commands(k_u, n))
 
     return sc, jax.vmap(one)(keys)
 

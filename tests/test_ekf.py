@@ -40,7 +40,7 @@ LINEAR = Scenario(n_commands=100, p0_std=(0.01, 0.01, 0.02), sigma_motor=(0.02, 
 
 
 # One compile per scenario shape and filter configuration, shared by the tests.
-_simulate = jax.jit(simulate_scenario, static_argnums=0)
+_simulate = jax.jit(simulate_scenario, static_argnums=1)
 
 
 @eqx.filter_jit
@@ -50,7 +50,7 @@ def _run_batch(filt, runs):
 
 @pytest.fixture(scope="module")
 def short_run():
-    return _simulate(SHORT, jax.random.key(7))
+    return _simulate(jax.random.key(7), SHORT)
 
 
 def _random_spd(rng, scale=1e-3):
@@ -217,7 +217,7 @@ def test_straight_driving_matches_van_loan_kalman_filter(key):
     # gives Phi and Q_d independently of any ODE solver.
     scenario = Scenario(n_commands=40)
     duty = jax.random.uniform(key, (40, 1), minval=-1.0, maxval=1.0)
-    run = _simulate(scenario, jax.random.key(3), u=jnp.concatenate([duty, duty], axis=1))
+    run = _simulate(jax.random.key(3), scenario, u=jnp.concatenate([duty, duty], axis=1))
     result = HybridEKF.from_scenario(scenario, n_substeps=2).run(run)
 
     c = np.asarray(scenario.motor_map)
@@ -256,7 +256,7 @@ def test_straight_driving_matches_van_loan_kalman_filter(key):
 @pytest.fixture(scope="module")
 def linear_runs():
     keys = jax.random.split(jax.random.key(SEED), 100)
-    return jax.vmap(lambda k: _simulate(LINEAR, k))(keys)
+    return jax.vmap(lambda k: _simulate(k, LINEAR))(keys)
 
 
 def test_hybrid_is_consistent_in_the_linear_regime(linear_runs):
@@ -285,7 +285,7 @@ def test_default_scenario_overconfident_along_rotation_about_beacon():
     # exceeds 3 there and only there: this documents why LINEAR is used above.
     scenario = Scenario()
     keys = jax.random.split(jax.random.key(1), 64)
-    runs = jax.vmap(lambda k: _simulate(scenario, k))(keys)
+    runs = jax.vmap(lambda k: _simulate(k, scenario))(keys)
     res = _run_batch(HybridEKF.from_scenario(scenario), runs)
     e = np.array(res.x - runs.truth)
     e[..., 2] = (e[..., 2] + np.pi) % (2 * np.pi) - np.pi
@@ -311,7 +311,7 @@ def test_default_scenario_overconfident_along_rotation_about_beacon():
 @pytest.mark.parametrize("cls", [HybridEKF, DiscreteEKF])
 def test_covariance_stays_positive_definite(cls, n_commands):
     scenario = Scenario(n_commands=n_commands, truth_substeps=1)  # truth accuracy irrelevant
-    run = _simulate(scenario, jax.random.key(11))
+    run = _simulate(jax.random.key(11), scenario)
     result = cls.from_scenario(scenario).run(run)
     eig = np.linalg.eigvalsh(np.asarray(result.p))
     assert int(result.updated.sum()) == n_commands
@@ -364,7 +364,7 @@ def test_grad_matches_central_differences(short_run, cls):
 
 def test_jit_and_vmap_over_runs_agree_with_single_runs():
     keys = jax.random.split(jax.random.key(5), 3)
-    runs = jax.vmap(lambda k: _simulate(SHORT, k))(keys)
+    runs = jax.vmap(lambda k: _simulate(k, SHORT))(keys)
     filt = HybridEKF.from_scenario(SHORT, n_substeps=2)
     batched = _run_batch(filt, runs)
     for i in range(3):
@@ -388,7 +388,7 @@ def test_nan_ranges_are_skipped_like_missing_ones(short_run):
 
 
 def test_estimate_on_the_beacon_is_not_updated_and_gradients_stay_finite():
-    run = _simulate(SHORT, jax.random.key(2), u=jnp.zeros((40, 2)))
+    run = _simulate(jax.random.key(2), SHORT, u=jnp.zeros((40, 2)))
     run = run._replace(x0=jnp.array([*SHORT.beacon, 0.3]))  # and the robot never moves
     filt = HybridEKF.from_scenario(SHORT, n_substeps=2)
     res = filt.run(run)
