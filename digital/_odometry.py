@@ -30,8 +30,17 @@ from digital._fixed import (
 from digital._functions import METHODS, sin_cos, wrap_angle
 from digital._qformat import QFormat
 from digital._rounding import as_overflow, as_rounding
-from robot import THESIS_DT, THESIS_MOTOR_MAP, OdometryResult
-from robot._validate import check_commands, check_dt, check_motor_map, check_pose, concrete
+from robot import (
+    THESIS_DT,
+    THESIS_MOTOR_MAP,
+    AbstractOdometer,
+    OdometryResult,
+    check_commands,
+    check_dt,
+    check_motor_map,
+    check_pose,
+    concrete,
+)
 
 
 def thesis_snr(bits):
@@ -98,7 +107,7 @@ def _balance_threshold(word):
     return (120.0 * QFormat(word, word - 2).lsb) ** 0.2
 
 
-class FixedPointOdometer(eqx.Module):
+class FixedPointOdometer(AbstractOdometer):
     """Closed-form odometry (4.2) as a microcontroller computes it, in fixed point.
 
     One step, on the MCU's words: the motor map (4.4), D = omega dt, theta + D wrapped to

@@ -10,6 +10,9 @@ with their ground truth, and the interfaces and measures every implementation sh
   :class:`AbstractRangeFilter` (``from_scenario``, ``run(run, *, key) ->``
   :class:`EKFResult`), the measures ``position_rmse``, ``nees``, ``nis``,
   ``chi2_interval``, and the covariance packing the computers store P in.
+- Validators an implementation runs on what it is handed (``check_commands``, ``check_dt``,
+  ``check_pose``, ``check_motor_map``, ``check_covariance``, ``check_run``): shapes always,
+  values when concrete (``concrete``), each error naming the argument and its unit.
 
 It imports neither :mod:`analog` nor :mod:`digital`; both :mod:`digital` and :mod:`system`
 build on it. Importing it turns on float64 in JAX.
@@ -50,7 +53,15 @@ from robot._scenario import (  # noqa: E402
     random_commands,
     simulate_scenario,
 )
-from robot._validate import check_commands, check_run  # noqa: E402
+from robot._validate import (  # noqa: E402
+    check_commands,
+    check_covariance,
+    check_dt,
+    check_motor_map,
+    check_pose,
+    check_run,
+    concrete,
+)
 
 __all__ = [
     "SENSOR_RESOLUTION_M",
@@ -68,9 +79,14 @@ __all__ = [
     "beacon_range",
     "body_velocities",
     "check_commands",
+    "check_covariance",
+    "check_dt",
+    "check_motor_map",
+    "check_pose",
     "check_run",
     "chi2_interval",
     "circling_commands",
+    "concrete",
     "nees",
     "nis",
     "odometry_closed_form",

@@ -186,12 +186,15 @@ class Netlist:
     def evaluate(self, composite, signals, *, only=None):
         """Walk the entries: each computes its signal from its inputs on ``composite``'s
         blocks. ``signals`` are the known ones (inputs, node voltages); ``only`` limits the
-        walk to those outputs (default: every entry). A needed input that is missing is an
-        error, never skipped. Returns every signal, given and computed."""
+        walk to those outputs and what they depend on (default: every entry). A needed
+        input that is missing is an error, never skipped. Returns every signal, given and
+        computed."""
         signals = dict(signals)
         for name in self.parameters:
             signals.setdefault(name, getattr(composite, name))
-        wanted = None if only is None else set(only)
+        wanted = None
+        if only is not None:  # those signals and what they depend on
+            wanted = set(only).union(*(self.depends_on(w) for w in only))
         for e in self.entries:
             if e.out in signals or (wanted is not None and e.out not in wanted):
                 continue

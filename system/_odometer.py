@@ -50,8 +50,14 @@ from analog import (
     size_capacitance,
 )
 from analog._checks import check_finite, check_positive, concrete
-from robot import THESIS_MOTOR_MAP, AbstractOdometer, OdometryResult
-from robot._validate import check_commands, check_dt, check_pose
+from robot import (
+    THESIS_MOTOR_MAP,
+    AbstractOdometer,
+    OdometryResult,
+    check_commands,
+    check_dt,
+    check_pose,
+)
 from system._composite import Composite
 from system._netlist import Connection, Netlist, Node
 
