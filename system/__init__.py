@@ -8,7 +8,7 @@ Importing it turns on float64 in JAX (through :mod:`analog`).
 """
 
 import analog  # noqa: F401  (float64 on)
-from system._analog_ekf import AnalogDiagnostics, AnalogEKF
+from system._analog_ekf import CONVERSIONS_PER_UPDATE, AnalogDiagnostics, AnalogEKF
 from system._calibration import (
     calibrate_dies,
     compensate_residual,
@@ -19,7 +19,7 @@ from system._calibration import (
 )
 from system._composite import Composite
 from system._covariance_computer import CovarianceComputer
-from system._ekf import DiscreteEKF, HybridEKF
+from system._ekf import DiscreteEKF, HybridEKF, arc_jacobians, covariance_rate
 from system._montecarlo import (
     command_sequences,
     device_mesh,
@@ -40,6 +40,7 @@ from system._odometer import (
 from system._reference import simulate_scipy
 
 __all__ = [
+    "CONVERSIONS_PER_UPDATE",
     "NETLIST",
     "AnalogDiagnostics",
     "AnalogEKF",
@@ -56,9 +57,11 @@ __all__ = [
     "NodeTrace",
     "OdometerState",
     "Tap",
+    "arc_jacobians",
     "calibrate_dies",
     "command_sequences",
     "compensate_residual",
+    "covariance_rate",
     "device_mesh",
     "draw_dies",
     "monte_carlo",

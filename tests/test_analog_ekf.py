@@ -10,8 +10,7 @@ from analog import fitting_error
 from robot import Scenario, arc_step, position_rmse, simulate_scenario
 from robot import pack_covariance as pack
 from robot import unpack_covariance as unpack
-from system._analog_ekf import CONVERSIONS_PER_UPDATE, AnalogEKF
-from system._ekf import HybridEKF
+from system import CONVERSIONS_PER_UPDATE, AnalogEKF, HybridEKF
 from tests.conftest import assert_close, count_primitive
 
 SHORT = Scenario(n_commands=40)

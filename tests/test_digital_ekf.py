@@ -16,7 +16,7 @@ import pytest
 from conftest import assert_close
 
 import digital  # noqa: F401  (float64 on)
-from digital._ekf import FixedPointEKF
+from digital import FixedPointEKF
 from robot import Scenario, circling_commands, position_rmse, simulate_scenario
 
 SCENARIO = Scenario()
@@ -185,7 +185,7 @@ def test_32_bits_agree_with_the_float_discrete_ekf(results, references, runs):
 
 
 def test_32_bits_agree_with_system_discrete_ekf(results, runs, references):
-    from system._ekf import DiscreteEKF
+    from system import DiscreteEKF
 
     float_filt = DiscreteEKF.from_scenario(SCENARIO, n_substeps=1)
     ref = jax.vmap(float_filt.run)(runs)
@@ -255,7 +255,7 @@ def test_errors_shrink_as_words_grow(results, references, long16):
 
 
 def _float_x(scenario, runs):
-    from system._ekf import DiscreteEKF
+    from system import DiscreteEKF
 
     return np.asarray(jax.vmap(DiscreteEKF.from_scenario(scenario, n_substeps=1).run)(runs).x)
 

@@ -23,7 +23,7 @@ from robot import (
     simulate_scenario,
     unpack_covariance,
 )
-from system._ekf import (
+from system import (
     DiscreteEKF,
     HybridEKF,
     arc_jacobians,

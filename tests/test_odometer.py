@@ -11,8 +11,7 @@ import analog
 import robot
 import system
 from robot import odometry_closed_form
-from system import AnalogOdometer
-from system._reference import simulate_scipy
+from system import AnalogOdometer, simulate_scipy
 
 DT = 0.5  # world s per command
 
