@@ -39,9 +39,14 @@ from analog._noise import (  # noqa: E402
     thermal_noise_psd_voltage,
     white_noise,
 )
-from analog._normals import Normals, draw_normals, step_normals  # noqa: E402
-from analog._process import Process, mismatch  # noqa: E402
-from analog._reset import ModulusReset, ModulusState, ModulusStep  # noqa: E402
+from analog._normals import Normals, count_normals, draw_normals, step_normals  # noqa: E402
+from analog._process import UM, Process, mismatch  # noqa: E402
+from analog._reset import (  # noqa: E402
+    RESIDUAL_FIRST_CUT_V,
+    ModulusReset,
+    ModulusState,
+    ModulusStep,
+)
 from analog._rng import (  # noqa: E402
     AnalogShiftRegister,
     RegisterState,
@@ -64,7 +69,9 @@ from analog._tuning import (  # noqa: E402
 __all__ = [
     "BOLTZMANN",
     "ELECTRON_CHARGE",
+    "RESIDUAL_FIRST_CUT_V",
     "ROOM_TEMPERATURE",
+    "UM",
     "AnalogShiftRegister",
     "AngleMap",
     "Block",
@@ -87,6 +94,7 @@ __all__ = [
     "TanhSumShaper",
     "ThermalNoiseRNG",
     "angle_grid",
+    "count_normals",
     "degenerate",
     "draw_normals",
     "droop_rate_from_leakage",

@@ -70,7 +70,7 @@ def test_mismatch_is_one_random_draw_dealt_out(block, key):
     # block's mismatch_from on one vector of exactly the counted standard normals.
     assert count_primitive(lambda k: analog.mismatch(k, block), key) == 1
     process = analog.Process.thesis()
-    n = analog._normals.count_normals(lambda z: block.mismatch_from(z, process))
+    n = analog.count_normals(lambda z: block.mismatch_from(z, process))
     assert n >= 1
     dealt = block.mismatch_from(analog.Normals(jax.random.normal(key, (n,))), process)
     for d, e in zip(_leaves(dealt), _leaves(analog.mismatch(key, block)), strict=True):

@@ -11,12 +11,12 @@ from conftest import assert_close
 from scipy.integrate import solve_ivp
 
 import analog
-from analog._integrator import (
+from analog import (
     CapacitorIntegrator,
+    Process,
     moscap_side_m,
     size_capacitance,
 )
-from analog._process import Process
 
 Q = analog.ELECTRON_CHARGE
 K_B = analog.BOLTZMANN

@@ -12,8 +12,9 @@ import scipy.stats
 from conftest import assert_close
 
 import analog  # noqa: F401  (x64 on)
-from analog._constants import BOLTZMANN, ELECTRON_CHARGE
-from analog._noise import (
+from analog import (
+    BOLTZMANN,
+    ELECTRON_CHARGE,
     fit_flicker,
     flicker_noise,
     flicker_psd,

@@ -10,9 +10,7 @@ import pytest
 from conftest import assert_close
 
 import analog
-from analog._integrator import CapacitorIntegrator
-from analog._process import Process
-from analog._reset import RESIDUAL_FIRST_CUT_V, ModulusReset, ModulusState
+from analog import RESIDUAL_FIRST_CUT_V, CapacitorIntegrator, ModulusReset, ModulusState, Process
 
 K_B = analog.BOLTZMANN
 Q = analog.ELECTRON_CHARGE

@@ -11,13 +11,15 @@ import scipy.stats
 from conftest import assert_close
 
 import analog  # noqa: F401  (x64 on)
-from analog._constants import BOLTZMANN, thermal_voltage
-from analog._process import UM, Process
-from analog._rng import (
+from analog import (
+    BOLTZMANN,
+    UM,
     AnalogShiftRegister,
+    Process,
     RegisterState,
     ThermalNoiseRNG,
     droop_rate_from_leakage,
+    thermal_voltage,
 )
 
 PROCESS = Process.thesis()

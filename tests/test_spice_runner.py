@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from conftest import assert_close
 
-from analog import CosineShaper, DiffPair, GilbertMultiplier, SineShaper
-from analog._constants import thermal_voltage
+from analog import CosineShaper, DiffPair, GilbertMultiplier, SineShaper, thermal_voltage
 from analog.spice import (
     MODEL_CARD,
     NETLIST_DIR,
