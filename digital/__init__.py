@@ -59,8 +59,14 @@ from digital._fixed import (  # noqa: E402
     shift_right,
     sub,
 )
-from digital._functions import sin_cos, sqrt, wrap_angle  # noqa: E402
-from digital._ledger import overflow_tally  # noqa: E402
+from digital._functions import (  # noqa: E402
+    cordic_steps,
+    sin_cos,
+    sqrt,
+    taylor_terms,
+    wrap_angle,
+)
+from digital._ledger import OpRecord, overflow_tally  # noqa: E402
 from digital._odometry import (  # noqa: E402
     FixedPointDiagnostics,
     FixedPointOdometer,
@@ -84,6 +90,7 @@ __all__ = [
     "OdometerFormats",
     "OdometerState",
     "OpCount",
+    "OpRecord",
     "Overflow",
     "PowerModel",
     "QFormat",
@@ -94,6 +101,7 @@ __all__ = [
     "branch",
     "cast",
     "constant",
+    "cordic_steps",
     "cost_summary",
     "count_ops",
     "cycle_presets",
@@ -114,6 +122,7 @@ __all__ = [
     "sin_cos",
     "sqrt",
     "sub",
+    "taylor_terms",
     "thesis_snr",
     "wrap_angle",
 ]

@@ -102,7 +102,7 @@ def test_cycle_model_prices():
     assert CycleModel.msp430(hardware_multiplier=False).cycles(mult) == 154.0
     assert m.cycles(OpCount.from_counts({"mul": 1}, word=32)) == 30.0
     assert m.cycles(OpCount.from_counts({"add": 3}, word=32)) == 6.0  # two words each
-    shift = OpCount((digital._ledger.OpRecord("shift", 1, 32, bits=18),))
+    shift = OpCount((digital.OpRecord("shift", 1, 32, bits=18),))
     assert m.cycles(shift) == 2 * 1.0 + 2 * 2 * 1.0  # one word move, two bits x two words
     assert CycleModel.thesis().cycles(shift) == 5.0
 

@@ -10,8 +10,7 @@ import pytest
 from test_digital_fixed import APY_MODE, from_apy
 
 import digital
-from digital import QFormat, Rounding
-from digital._functions import cordic_steps, taylor_terms
+from digital import QFormat, Rounding, cordic_steps, taylor_terms
 
 WORDS = (8, 12, 16, 24, 32)
 

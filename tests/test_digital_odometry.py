@@ -197,7 +197,7 @@ def test_arc_step_counts():
     arc, straight = n.path("arc").by_kind(inline=True), n.path("straight").by_kind(inline=True)
     assert (arc["div"], arc["mul"], arc["call"]) == (1, 7, 1)
     assert straight["div"] == 0
-    n_s, n_c = digital._functions.taylor_terms(16)
+    n_s, n_c = digital.taylor_terms(16)
     assert n.path("arc").by_kind()["mul"] == 7 + n_s + n_c + 2
 
 
