@@ -9,7 +9,7 @@ from conftest import assert_close
 
 from analog import CosineShaper, GilbertMultiplier, SineShaper, fitting_error
 from benches import analog as bench
-from benches._report import lookup, write_outputs
+from benches._report import lookup, write_outputs  # harness internals (benches has no public API)
 
 REQUIRED_KEYS = [
     "sine_shaper.thesis.rms_rel",

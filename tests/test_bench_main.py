@@ -6,7 +6,7 @@ import textwrap
 
 import pytest
 
-import benches._runner as runner
+import benches._runner as runner  # white-box: the runner's plan, schedule and workers
 
 FAKES = {
     "fake_a": "NEEDS = ()\n",

@@ -3,6 +3,8 @@
 import pytest
 
 from benches import published
+
+# white-box: the bench harness's table machinery itself (benches has no public API)
 from benches._report import At, Column, Each, PathError, Row, TableSpec, lookup, render
 
 DATA = {

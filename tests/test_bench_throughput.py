@@ -11,7 +11,7 @@ from conftest import assert_close
 from jax.sharding import Mesh
 
 from benches import throughput as bench
-from benches._report import write_outputs
+from benches._report import write_outputs  # harness internals (benches has no public API)
 from system import AnalogOdometer, monte_carlo, monte_carlo_keys, sharded_monte_carlo
 
 DT = 0.5  # world s per command

@@ -11,7 +11,7 @@ import pytest
 import digital
 import robot
 from benches import digital as bench
-from benches._report import lookup, write_outputs
+from benches._report import lookup, write_outputs  # harness internals (benches has no public API)
 
 REQUIRED_KEYS = [
     "odometry.ops",

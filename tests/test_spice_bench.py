@@ -10,7 +10,7 @@ from conftest import assert_close
 from analog import DiffPair, GilbertMultiplier
 from analog.spice import NgspiceNotFound, model_errors, simulate
 from benches import spice as bench
-from benches._report import lookup, write_outputs
+from benches._report import lookup, write_outputs  # harness internals (benches has no public API)
 
 requires_ngspice = pytest.mark.skipif(
     shutil.which("ngspice") is None,

@@ -19,7 +19,7 @@ from analog.spice import (
     fit_sweep,
     simulate,
 )
-from analog.spice._fitting import TINY_CONDUCTANCE, _physical
+from analog.spice._fitting import TINY_CONDUCTANCE, _physical  # white-box: knob reparametrisation
 
 requires_ngspice = pytest.mark.skipif(
     shutil.which("ngspice") is None,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from conftest import assert_close
 
-from analog._tanh_sum import tanh_sum
+from analog._tanh_sum import tanh_sum  # white-box: the kernel's own derivative rules
 
 N = 5
 
