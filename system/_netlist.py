@@ -158,6 +158,19 @@ class Netlist:
                     todo.append(src)
         return seen
 
+    def _needed(self, wanted, known):
+        """The outputs to compute for ``wanted``: back through the entries, stopping at
+        signals already ``known``."""
+        by_out = {e.out: e for e in self.entries}
+        needed, todo = set(), list(wanted)
+        while todo:
+            name = todo.pop()
+            if name in known or name in needed or name not in by_out:
+                continue
+            needed.add(name)
+            todo.extend(by_out[name].sources)
+        return needed
+
     def signals_from(self, given):
         """The entries' outputs computable from ``given`` signals alone, in order."""
         known, out = set(given) | set(self.parameters), []
@@ -192,9 +205,7 @@ class Netlist:
         signals = dict(signals)
         for name in self.parameters:
             signals.setdefault(name, getattr(composite, name))
-        wanted = None
-        if only is not None:  # those signals and what they depend on
-            wanted = set(only).union(*(self.depends_on(w) for w in only))
+        wanted = None if only is None else self._needed(only, signals)
         for e in self.entries:
             if e.out in signals or (wanted is not None and e.out not in wanted):
                 continue

@@ -19,12 +19,17 @@ def odometer():
 
 
 def test_energy_scale_scales_energy_and_keeps_the_computation(odometer):
-    scaled = system.scaled_energy(odometer, 10.0)
+    scaled = system.scaled_energy(odometer, 5.0)
     assert_close(
         scaled.energy_per_computation(5.0, 1e-3),
-        10.0 * odometer.energy_per_computation(5.0, 1e-3),
+        5.0 * odometer.energy_per_computation(5.0, 1e-3),
         rtol=1e-12,
     )
+    # 10x puts the shapers' 100 nA pairs at IC = 14 > 10: the transform refuses the design.
+    with pytest.raises(ValueError, match=r"inversion coefficient 14\.3 > ic_max = 10"):
+        system.scaled_energy(odometer, 10.0)
+    with pytest.raises(ValueError, match=r"inversion coefficient 14\.3 > ic_max = 10"):
+        system.scaled_currents(odometer, 10.0)
     assert scaled.bias_currents().size == odometer.bias_currents().size
     u = jnp.array([[0.4, 0.9], [0.9, 0.2], [-0.3, 0.6]])
     # Currents and capacitors scaled together: the same trajectory without noise.
