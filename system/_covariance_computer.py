@@ -170,6 +170,7 @@ class CovarianceComputer(Composite):
     netlist: Netlist = eqx.field(static=True, default=NETLIST)
 
     def __check_init__(self):
+        self.netlist.check_blocks(self)
         for name in ("v_zero", "volts_per_unit", "p_full_scale"):
             check_shape(name, getattr(self, name), (6,))
         check_shape("v_ref_gm", self.v_ref_gm, (3,))

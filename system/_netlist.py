@@ -140,6 +140,16 @@ class Netlist:
         names |= {n.reset for n in self.nodes if n.reset is not None}
         return tuple(sorted(names))
 
+    def check_blocks(self, composite):
+        """Every block the netlist names is a field of ``composite`` (a ``ValueError``
+        naming the first that is not)."""
+        for name in self.blocks:
+            if not hasattr(composite, name):
+                raise ValueError(
+                    f"the netlist names block {name!r}, which {type(composite).__name__} has "
+                    "no field for"
+                )
+
     def node(self, voltage):
         for n in self.nodes:
             if n.voltage == voltage:

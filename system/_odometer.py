@@ -168,6 +168,7 @@ class AnalogOdometer(Composite, AbstractOdometer):
             raise ValueError(f"n_substeps must be an integer >= 1; got {self.n_substeps!r}")
         if self.n_substeps < 1:
             raise ValueError(f"n_substeps must be >= 1; got {self.n_substeps}")
+        self.netlist.check_blocks(self)
         _stages(self.netlist)  # raises if the wiring cannot be simulated in stages
         # Operating point: the currents feeding each multiplier must stay inside its range.
         for mult, shaper in self._multiplier_feeds():

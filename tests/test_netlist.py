@@ -100,6 +100,14 @@ def test_the_odometer_derives_its_stages_from_the_table():
         odo.replace(netlist=loop)
 
 
+def test_a_netlist_naming_a_block_the_computer_lacks_is_refused():
+    odo = system.AnalogOdometer.thesis()
+    net = system.NETLIST
+    typo = net.replace(net.connection("i_sin"), Connection("i_sin", "sinus", ("v_theta",)))
+    with pytest.raises(ValueError, match="names block 'sinus'"):
+        odo.replace(netlist=typo)
+
+
 def test_swapping_the_shapers_into_the_multipliers_swaps_x_and_y():
     """mult_x fed by the sine and mult_y by the cosine compute xdot = v sin(theta),
     ydot = v cos(theta): the path mirrored in the line y = x (about the start), exactly what
