@@ -5,9 +5,11 @@
   ``sub``, ``mul`` (full product, one cast), ``div`` (exact long division), shifts and
   compares, ten :class:`Rounding` modes and two :class:`Overflow` modes; overflows are
   flagged on values and counted by ``overflow_tally``.
-- Functions: ``sin_cos`` (Taylor or CORDIC), ``sqrt``, ``wrap_angle``.
+- Functions: ``sin_cos`` (Taylor, CORDIC or an interpolated table), ``sinc``, ``sqrt``,
+  ``wrap_angle``.
 - Odometry (4.2): :class:`FixedPointOdometer`, the twin of :class:`robot.ClosedFormOdometer`
-  (both :class:`robot.AbstractOdometer`), ``thesis_snr`` (2**M).
+  (both :class:`robot.AbstractOdometer`), in the thesis's form or the division-free
+  half-angle (sinc) form (``IMPLEMENTATIONS``), ``thesis_snr`` (2**M).
 - The range EKF: :class:`FixedPointEKF`, a :class:`robot.AbstractRangeFilter`.
 - Cost: ``count_ops`` counts what a computation executes; :class:`CycleModel` and
   :class:`PowerModel` turn counts into cycles and energy (``cost_summary``).
@@ -60,14 +62,22 @@ from digital._fixed import (  # noqa: E402
     sub,
 )
 from digital._functions import (  # noqa: E402
+    check_table_length,
     cordic_steps,
+    shortest_table,
     sin_cos,
+    sinc,
+    sinc_terms,
     sqrt,
+    table_error,
+    table_rom_bytes,
     taylor_terms,
     wrap_angle,
 )
 from digital._ledger import OpRecord, overflow_tally  # noqa: E402
 from digital._odometry import (  # noqa: E402
+    FORMS,
+    IMPLEMENTATIONS,
     FixedPointDiagnostics,
     FixedPointOdometer,
     OdometerFormats,
@@ -78,6 +88,8 @@ from digital._qformat import QFormat  # noqa: E402
 from digital._rounding import Overflow, Rounding  # noqa: E402
 
 __all__ = [
+    "FORMS",
+    "IMPLEMENTATIONS",
     "THESIS_ODOMETRY_OPS",
     "CycleModel",
     "EKFFormats",
@@ -100,6 +112,7 @@ __all__ = [
     "add_or_sub",
     "branch",
     "cast",
+    "check_table_length",
     "constant",
     "cordic_steps",
     "cost_summary",
@@ -119,9 +132,14 @@ __all__ = [
     "select",
     "shift_left",
     "shift_right",
+    "shortest_table",
     "sin_cos",
+    "sinc",
+    "sinc_terms",
     "sqrt",
     "sub",
+    "table_error",
+    "table_rom_bytes",
     "taylor_terms",
     "thesis_snr",
     "wrap_angle",

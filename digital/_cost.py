@@ -109,7 +109,9 @@ class CycleModel:
     moves, ``word_move`` each). Multiplication, division and square root are priced whole
     for operands of up to 16 and up to 32 bits. A function call costs ``call`` plus its
     inner operations, unless ``fixed_calls`` gives its name a fixed price (a library
-    routine). ``uniform`` prices every operation alike (the thesis's 5 cycles).
+    routine). A table read (``load``) costs ``load`` per word (MSP430 ``MOV x(Rn), Rm``,
+    indexed source mode: 3 cycles). ``uniform`` prices every operation alike (the
+    thesis's 5 cycles).
 
     >>> from digital import CycleModel, OpCount
     >>> CycleModel.thesis().cycles(OpCount.from_counts({"mul": 11, "div": 1, "add": 12}))
@@ -129,6 +131,7 @@ class CycleModel:
     sqrt16: float = 190.0
     sqrt32: float = 640.0
     call: float = 8.0
+    load: float = 3.0
     uniform: float | None = None
     fixed_calls: tuple = ()
 
@@ -181,6 +184,8 @@ class CycleModel:
             c = self.div16 if small else self.div32
         elif r.kind == "sqrt":
             c = self.sqrt16 if small else self.sqrt32
+        elif r.kind == "load":
+            c = self.load * w
         else:
             c = self.call
         return c * r.count

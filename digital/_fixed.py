@@ -219,6 +219,7 @@ def constant(x, fmt, *, rounding=DEFAULT_ROUNDING):
     arr = np.asarray(x, dtype=float)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"x must be finite for a constant; got {arr}")
+    _ledger.record_constant(n=arr.size, word=fmt.word)
     with jax.ensure_compile_time_eval():
         raw, flag = _quantize_raw(arr, fmt, rounding, Overflow.SATURATE)
         if bool(np.any(np.asarray(flag))):

@@ -16,7 +16,7 @@ import dataclasses
 
 import jax.numpy as jnp
 
-KINDS = ("mul", "div", "sqrt", "add", "shift", "compare", "call")
+KINDS = ("mul", "div", "sqrt", "add", "shift", "compare", "call", "load")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +41,7 @@ _op_sinks = contextvars.ContextVar("op_sinks", default=())
 _branch = contextvars.ContextVar("branch", default=())
 _calls = contextvars.ContextVar("calls", default=())
 _tallies = contextvars.ContextVar("tallies", default=())
+_constant_sinks = contextvars.ContextVar("constant_sinks", default=())
 
 
 def record_op(kind, *, n, word, bits=0, callee=""):
@@ -53,6 +54,25 @@ def record_op(kind, *, n, word, bits=0, callee=""):
     rec = OpRecord(kind, int(n), int(word), int(bits), _branch.get(), _calls.get(), callee)
     for sink in sinks:
         sink.append(rec)
+
+
+def record_constant(*, n, word):
+    """Record ``n`` constant values of ``word`` bits placed in flash (no-op when not
+    counting): ``digital.constant`` calls it, so a traced function's constants are counted
+    where they are used, as immediate operands or tables in its code."""
+    for sink in _constant_sinks.get():
+        sink.append((int(n), int(word)))
+
+
+@contextlib.contextmanager
+def recording_constants():
+    """Collect (count, word) of every constant made inside the block."""
+    sink = []
+    token = _constant_sinks.set((*_constant_sinks.get(), sink))
+    try:
+        yield sink
+    finally:
+        _constant_sinks.reset(token)
 
 
 @contextlib.contextmanager

@@ -27,9 +27,17 @@ from digital._fixed import (
     quantize,
     sub,
 )
-from digital._functions import METHODS, sin_cos, wrap_angle
+from digital._functions import (
+    METHODS,
+    _word_bytes,
+    check_table_length,
+    shortest_table,
+    sin_cos,
+    sinc,
+    wrap_angle,
+)
 from digital._qformat import QFormat
-from digital._rounding import as_overflow, as_rounding
+from digital._rounding import Overflow, as_overflow, as_rounding
 from robot import (
     THESIS_DT,
     THESIS_MOTOR_MAP,
@@ -100,6 +108,17 @@ class FixedPointDiagnostics(NamedTuple):
     final: OdometerState
 
 
+FORMS = ("thesis", "sinc")
+IMPLEMENTATIONS = {
+    "thesis_taylor": {"form": "thesis", "trig": "taylor"},
+    "thesis_cordic": {"form": "thesis", "trig": "cordic"},
+    "thesis_table": {"form": "thesis", "trig": "table"},
+    "sinc_taylor": {"form": "sinc", "trig": "taylor"},
+    "sinc_cordic": {"form": "sinc", "trig": "cordic"},
+    "sinc_table": {"form": "sinc", "trig": "table"},
+}
+
+
 def _balance_threshold(word):
     """|omega dt| below which the series branch is taken: where its truncation error,
     v dt D**4 / 120 (relative), meets the arc branch's rounding error |v/omega| LSB_trig
@@ -131,7 +150,18 @@ class FixedPointOdometer(AbstractOdometer):
             D_min**5 = 120 LSB_trig.
         rounding, overflow: the modes of every operation of the step (the functions'
             internal sums wrap, their formats leave no room to overflow).
-        trig: ``"taylor"`` or ``"cordic"`` for ``sin_cos``.
+        trig: ``"taylor"``, ``"cordic"`` or ``"table"`` for ``sin_cos``.
+        form: ``"thesis"`` (the two branches above, the default) or ``"sinc"``, the
+            exact arc in its half-angle form, division-free and without branches:
+            x += v dt sinc(D/2) cos(theta + D/2), y += v dt sinc(D/2) sin(theta + D/2),
+            with v dt and D/2 straight from the motor map (dt folded into C's constants),
+            sinc by its series (:func:`digital.sinc`, terms from the word and
+            |D/2| <= |C_omega| dt / 2 at full duty, which must be < 1 rad). Sums and
+            products whose formats hold them wrap (no test); only x, y saturate (by
+            ``overflow``). The state's sine and cosine are then those of the last
+            mid-heading theta + D/2 (the next step does not use them).
+        table_length: intervals of the quarter-wave sine table (``trig="table"``), a power
+            of two; default :func:`digital.shortest_table` of the word.
 
     :meth:`thesis` sizes the formats for a word length from C, dt and the position range.
     Outputs are float64 poses. The
@@ -158,6 +188,11 @@ class FixedPointOdometer(AbstractOdometer):
     rounding: object = eqx.field(static=True)
     overflow: object = eqx.field(static=True)
     trig: str = eqx.field(static=True)
+    form: str = eqx.field(static=True)
+    table_length: int | None = eqx.field(static=True)
+    half_angle_max: float = eqx.field(static=True)  # |omega| dt / 2 at full duty, rad
+    step_c: Fixed
+    half_c: Fixed
 
     def __init__(
         self,
@@ -169,6 +204,8 @@ class FixedPointOdometer(AbstractOdometer):
         rounding="half_up",
         overflow="saturate",
         trig="taylor",
+        form="thesis",
+        table_length=None,
     ):
         if not isinstance(formats, OdometerFormats):
             raise ValueError("formats must be a digital.OdometerFormats")
@@ -176,6 +213,15 @@ class FixedPointOdometer(AbstractOdometer):
         check_dt(dt)
         if trig not in METHODS:
             raise ValueError(f"trig must be one of {', '.join(METHODS)}; got {trig!r}")
+        if form not in FORMS:
+            raise ValueError(f"form must be one of {', '.join(FORMS)}; got {form!r}")
+        if trig == "table":
+            word = formats.trig.word
+            table_length = check_table_length(
+                shortest_table(word) if table_length is None else table_length, word
+            )
+        elif table_length is not None:
+            raise ValueError(f"table_length is for trig='table' only; got trig={trig!r}")
         if not (math.isfinite(omega_min) and omega_min >= 0):
             raise ValueError(f"omega_min must be finite and >= 0 (rad/s); got {omega_min!r}")
         f = formats
@@ -191,6 +237,20 @@ class FixedPointOdometer(AbstractOdometer):
         self.rounding = as_rounding(rounding)
         self.overflow = as_overflow(overflow)
         self.trig = trig
+        self.form = form
+        self.table_length = table_length
+        # the sinc form's motor map with dt folded in: rows C_v dt (m) and C_omega dt/2 (rad)
+        cm = np.asarray(motor_map, dtype=float)
+        tiny = 2.0**-f.step.word
+        step_c, half_c = cm[0] * float(dt), cm[1] * float(dt) / 2
+        self.step_c = constant(step_c, QFormat.fit(max(np.abs(step_c).max(), tiny), f.c_v.word))
+        self.half_c = constant(half_c, QFormat.fit(max(np.abs(half_c).max(), tiny), f.c_w.word))
+        self.half_angle_max = float(np.abs(half_c).sum())
+        if form == "sinc" and not self.half_angle_max < 1.0:
+            raise ValueError(
+                f"form='sinc' needs |omega| dt / 2 < 1 rad at full duty (its sinc series); "
+                f"motor_map and dt give {self.half_angle_max:g} rad"
+            )
 
     @classmethod
     def thesis(
@@ -203,13 +263,16 @@ class FixedPointOdometer(AbstractOdometer):
         rounding="half_up",
         overflow="saturate",
         trig="taylor",
+        form="thesis",
+        table_length=None,
     ):
         """Every quantity in ``word`` bits, each format with as many fraction bits as its
         largest value allows (``QFormat.fit``): |v|, |omega| from C at full duty, |theta|
         <= pi + |omega| dt before the wrap, |x|, |y| <= ``position_range`` (m). The branch
         threshold balances the two branches' errors (``omega_min`` in the class
         docstring), and the sines use a Taylor series (the thesis counts (4.2) "using
-        Taylor series expansion").
+        Taylor series expansion"). ``form``, ``trig`` and ``table_length`` pick the
+        implementation (class docstring); the formats are the same for all.
 
         >>> from digital import FixedPointOdometer
         >>> f = FixedPointOdometer.thesis(16).formats
@@ -255,7 +318,18 @@ class FixedPointOdometer(AbstractOdometer):
             rounding=rounding,
             overflow=overflow,
             trig=trig,
+            form=form,
+            table_length=table_length,
         )
+
+    @classmethod
+    def implementation(cls, name, word=16, **kwargs):
+        """:meth:`thesis` for a named implementation of :data:`IMPLEMENTATIONS`
+        (``"thesis_taylor"``, ``"thesis_cordic"``, ``"thesis_table"``, ``"sinc_taylor"``,
+        ``"sinc_cordic"``, ``"sinc_table"``)."""
+        if name not in IMPLEMENTATIONS:
+            raise ValueError(f"name must be one of {', '.join(IMPLEMENTATIONS)}; got {name!r}")
+        return cls.thesis(word, **IMPLEMENTATIONS[name], **kwargs)
 
     # -- the MCU's code -------------------------------------------------------------
 
@@ -277,7 +351,7 @@ class FixedPointOdometer(AbstractOdometer):
         theta0 = pose0[2] - 2 * jnp.pi * turns0
         q = {"rounding": self.rounding, "overflow": self.overflow}
         theta = quantize(theta0, f.theta, **q)
-        s, c = sin_cos(theta, f.trig, method=self.trig, rounding=self.rounding)
+        s, c = self._sin_cos(theta)
         return OdometerState(
             quantize(pose0[0], f.pos, **q),
             quantize(pose0[1], f.pos, **q),
@@ -287,19 +361,30 @@ class FixedPointOdometer(AbstractOdometer):
             turns0.astype(jnp.int64),
         )
 
+    def _sin_cos(self, theta):
+        return sin_cos(
+            theta,
+            self.formats.trig,
+            method=self.trig,
+            rounding=self.rounding,
+            table_length=self.table_length,
+        )
+
     def step(self, state, u):
         """One command: ``state`` -> next state, ``u`` a (2,) Fixed in ``formats.u``."""
         f = self.formats
-        mul_, add_, sub_, cast_ = self._ops()
         if u.fmt != f.u:
             raise ValueError(f"u must be in formats.u ({f.u}); got {u.fmt}")
+        if self.form == "sinc":
+            return self._step_sinc(state, u)
+        mul_, add_, sub_, cast_ = self._ops()
         # motor map (4.4)
         v = add_(mul_(self.c_v[0], u[0], f.v), mul_(self.c_v[1], u[1], f.v))
         w = add_(mul_(self.c_w[0], u[0], f.omega), mul_(self.c_w[1], u[1], f.omega))
         # heading
         delta = mul_(w, self.dt_fx, f.delta)
         theta, turns = wrap_angle(add_(state.theta, cast_(delta, f.theta)))
-        s1, c1 = sin_cos(theta, f.trig, method=self.trig, rounding=self.rounding)
+        s1, c1 = self._sin_cos(theta)
         s0, c0 = state.sin, state.cos
 
         def arc(v, w):
@@ -322,6 +407,35 @@ class FixedPointOdometer(AbstractOdometer):
         x, y = branch(small, straight, arc, v, w, names=("straight", "arc"))
         _ledger.record_op("add", n=1, word=16)  # the turn counter (charged always)
         return OdometerState(x, y, theta, s1, c1, state.turns + turns)
+
+    def _step_sinc(self, state, u):
+        """The half-angle form: no division, no branch (class docstring)."""
+        f, r, w = self.formats, self.rounding, Overflow.WRAP
+
+        def dot(row, out):  # row . u, the motor map with dt folded in
+            return add(
+                mul(row[0], u[0], out, rounding=r, overflow=w),
+                mul(row[1], u[1], out, rounding=r, overflow=w),
+                overflow=w,
+            )
+
+        step, half = dot(self.step_c, f.step), dot(self.half_c, f.delta)  # v dt, D/2
+        half_t = cast(half, f.theta, rounding=r, overflow=w)
+        mid, turns_mid = wrap_angle(add(state.theta, half_t, overflow=w))
+        s, c = self._sin_cos(mid)
+        theta, turns_end = wrap_angle(add(mid, half_t, overflow=w))
+        k = mul(
+            step,
+            sinc(half, f.trig, x_max=self.half_angle_max, rounding=r),
+            f.step,
+            rounding=r,
+            overflow=w,
+        )  # v dt sinc(D/2)
+        dx = mul(k, c, f.pos, rounding=r, overflow=w)
+        dy = mul(k, s, f.pos, rounding=r, overflow=w)
+        x, y = add(state.x, dx, overflow=self.overflow), add(state.y, dy, overflow=self.overflow)
+        _ledger.record_op("add", n=2, word=16)  # the turn counter, after each wrap
+        return OdometerState(x, y, theta, s, c, state.turns + turns_mid + turns_end)
 
     # -- running it -----------------------------------------------------------------
 
@@ -384,7 +498,32 @@ class FixedPointOdometer(AbstractOdometer):
 
     def step_ops(self):
         """The :class:`~digital.OpCount` of one step, both branches labelled ("arc",
-        "straight"); ``.path("arc")`` is the case (4.2) describes."""
+        "straight") in the thesis form; ``.path("arc")`` is the case (4.2) describes.
+        The sinc form has no branch (``.path()`` is the whole step)."""
         state = self.initial_state()
         u = quantize(jnp.zeros(2), self.formats.u)
         return count_ops(self.step, state, u)
+
+    def rom_bytes(self):
+        """Flash bytes of the step's constants: those it makes as it runs (immediate
+        operands, series coefficients, the sine table; counted by tracing the step, both
+        branches) and the odometer's own (C's rows, dt and omega_min, or the sinc form's
+        C dt rows), each in whole 16-bit words. Code bytes are left out."""
+        state = self.initial_state()
+        u = quantize(jnp.zeros(2), self.formats.u)
+        with _ledger.recording_constants() as sink:
+            jax.make_jaxpr(self.step)(state, u)
+        own = (
+            (self.step_c, self.half_c)
+            if self.form == "sinc"
+            else (self.c_v, self.c_w, self.dt_fx, self.omega_min)
+        )
+        traced = sum(n * _word_bytes(word) for n, word in sink)
+        return traced + sum(a.raw.size * _word_bytes(a.fmt.word) for a in own)
+
+    def ram_bytes(self):
+        """RAM bytes of the state kept between steps: x, y, theta, the turn counter (one
+        16-bit word) and, in the thesis form, the sine and cosine it reuses."""
+        f = self.formats
+        words = [f.pos, f.pos, f.theta] + ([f.trig, f.trig] if self.form == "thesis" else [])
+        return sum(_word_bytes(q.word) for q in words) + 2

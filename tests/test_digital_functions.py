@@ -156,7 +156,7 @@ def test_cordic_count_follows_the_algorithm(word):
 
 def test_sin_cos_bad_input():
     with pytest.raises(ValueError, match="method must be one of"):
-        digital.sin_cos(digital.quantize(0.1, QFormat(16, 13)), method="table")
+        digital.sin_cos(digital.quantize(0.1, QFormat(16, 13)), method="lut")
     with pytest.raises(ValueError, match=r"must hold \+-pi"):
         digital.sin_cos(digital.quantize(0.1, QFormat(16, 14)))
     with pytest.raises(ValueError, match="holds"):

@@ -213,7 +213,7 @@ def test_arc_step_counts():
             "motor_map must have shape",
         ),
         (lambda: FixedPointOdometer.thesis(6), r"word must be an int in \[8, 32\]"),
-        (lambda: FixedPointOdometer.thesis(16, trig="table"), "trig must be one of"),
+        (lambda: FixedPointOdometer.thesis(16, trig="lut"), "trig must be one of"),
         (lambda: FixedPointOdometer.thesis(16, position_range=-1.0), "position_range must be"),
         (lambda: FixedPointOdometer.thesis(16, rounding="round"), "rounding must be one of"),
         (lambda: FixedPointOdometer.thesis(16).initial_state((0.0, 0.0)), "pose0 must"),
