@@ -12,6 +12,13 @@
 - ``odometry.snr_by_bits``: median over random command sequences of the position SNR
   (full scale = the reference's larger x/y span, over the RMS position error) against the
   float64 closed form, beside ``snr_thesis_by_bits`` = 2**M.
+- ``odometry.implementations.<name>.<bits>``: each implementation of the step
+  (``digital.IMPLEMENTATIONS``: thesis or half-angle sinc form, Taylor / CORDIC / table
+  sine; the table the shortest for the word) on the same commands: ``ops`` (the arc
+  branch of the thesis form, the whole sinc step), ``cycles`` and ``energy_j`` under each
+  preset, ``snr`` (median), ``rom_bytes``, ``ram_bytes``, ``table_length``;
+  ``odometry.best.<bits>``: the name of the one with the least thesis-preset energy
+  reaching SNR >= ``best_snr`` (None if none does). The quick run measures a subset.
 - ``functions``: worst error of the fixed-point sine/cosine, division and square root
   against float64, by word length.
 """
@@ -45,6 +52,9 @@ class Config:
     clocks_hz: tuple = (8e6, 25e6, 32e6)
     function_points: int = 4096
     seed: int = 0
+    implementations: tuple = tuple(digital.IMPLEMENTATIONS)
+    implementation_words: tuple | None = None  # None: every word of ``words``
+    best_snr: float = 256.0  # the thesis's 8-bit claim, 2**8
 
     @classmethod
     def full(cls):
@@ -52,25 +62,72 @@ class Config:
 
     @classmethod
     def quick(cls):
-        return cls(trajectories=32, steps=40, function_points=512)
+        return cls(
+            trajectories=32,
+            steps=40,
+            function_points=512,
+            implementations=("thesis_taylor", "thesis_cordic", "sinc_taylor", "sinc_table"),
+            implementation_words=(8, 16),
+        )
 
     @classmethod
     def tiny(cls):
         """For tests: every code path at the smallest sizes."""
-        return cls(words=(16,), trajectories=2, steps=4, function_points=64)
+        return cls(
+            words=(16,),
+            trajectories=2,
+            steps=4,
+            function_points=64,
+            implementations=("thesis_taylor", "sinc_table"),
+        )
 
 
-def _odometer(config, word):
+def _odometer(config, word, name=None):
     # positions sized so that no command sequence can overflow: |x|, |y| <= v_max K dt
     v_max = float(np.abs(np.asarray(robot.THESIS_MOTOR_MAP)[0]).sum())
+    kind = {"trig": config.trig} if name is None else digital.IMPLEMENTATIONS[name]
     return FixedPointOdometer.thesis(
         word,
         dt=config.dt,
         position_range=v_max * config.steps * config.dt,
         rounding=config.rounding,
         overflow=config.overflow,
-        trig=config.trig,
+        **kind,
     )
+
+
+def _counted_path(odo):
+    """The step as (4.2) describes it: the arc branch of the thesis form, the whole
+    (branch-free) sinc step."""
+    count = odo.step_ops()
+    return count.path("arc") if odo.form == "thesis" else count
+
+
+def implementations_section(config, u, ref, run):
+    """Each implementation x word length on the commands ``u``: counts, costs, SNR, memory;
+    and per word the cheapest (thesis-preset energy) reaching ``config.best_snr``."""
+    words = config.implementation_words or config.words
+    out = {}
+    for name in config.implementations:
+        out[name] = {}
+        for word in words:
+            odo = _odometer(config, word, name)
+            snr = np.asarray(robot.position_snr(run(odo, jnp.asarray(u)).pose, ref))
+            s = digital.cost_summary(_counted_path(odo))
+            out[name][word] = {
+                "ops": _nonzero(s["ops"]),
+                "cycles": s["cycles"],
+                "energy_j": s["energy_j"],
+                "snr": float(np.median(snr)),
+                "rom_bytes": odo.rom_bytes(),
+                "ram_bytes": odo.ram_bytes(),
+                "table_length": odo.table_length,
+            }
+    best = {}
+    for word in words:
+        ok = [n for n in out if out[n][word]["snr"] >= config.best_snr]
+        best[word] = min(ok, key=lambda n: out[n][word]["energy_j"]["thesis"]) if ok else None
+    return out, best
 
 
 def _nonzero(ops):
@@ -119,6 +176,7 @@ def odometry_section(config):
         }
         formats[word] = odo.formats.describe()
 
+    implementations, best = implementations_section(config, u, ref, run)
     ref_odo = _odometer(config, REFERENCE_WORD)
     count = ref_odo.step_ops()
     arc = count.path("arc")
@@ -155,6 +213,9 @@ def odometry_section(config):
         },
         "by_bits": by_bits,
         "formats": formats,
+        "best_snr": config.best_snr,
+        "implementations": implementations,
+        "best": best,
     }
 
 
@@ -273,8 +334,33 @@ FUNCTIONS_TABLE = TableSpec(
 )
 
 
+IMPLEMENTATIONS_TABLE = TableSpec(
+    "Odometry step implementations (arc branch of the thesis form; the whole sinc step); "
+    "best = least thesis-preset energy at SNR >= {odometry.best_snr:g}",
+    (
+        Column("implementation", "@@"),
+        BITS,
+        Column("ops", "ops", fmt=lambda ops: sum(ops.values())),
+        Column("div", "ops.div", missing=0),
+        Column("cycles 5/op", "cycles.thesis"),
+        Column("cycles MSP430+MPY32", "cycles.msp430_mpy32"),
+        Column("E thesis (J)", "energy_j.thesis"),
+        Column("E datasheet (J)", "energy_j.datasheet"),
+        Column("SNR median", "snr"),
+        Column("ROM (B)", "rom_bytes"),
+        Column("RAM (B)", "ram_bytes"),
+        Column(
+            "best",
+            ("@@", "@", "/odometry.best"),
+            fmt=lambda name, w, best: "yes" if best[w] == name else "",
+        ),
+    ),
+    (Each("odometry.implementations", Each("")),),
+)
+
+
 def _tables(d):
-    return render([OPS_TABLE, SNR_TABLE, ENERGY_TABLE, FUNCTIONS_TABLE], d)
+    return render([OPS_TABLE, SNR_TABLE, ENERGY_TABLE, IMPLEMENTATIONS_TABLE, FUNCTIONS_TABLE], d)
 
 
 def _plot_snr(path, d):

@@ -96,3 +96,39 @@ def test_function_errors_are_within_a_few_lsb(output):
         assert row["div"]["max_lsb"] <= 0.5 and row["sqrt"]["max_lsb"] <= 0.5  # exact rounding
         assert row["sin_cos_taylor"]["max_lsb"] <= 2.0
         assert jnp.isfinite(row["sin_cos_cordic"]["max_abs"])
+
+
+def test_implementations_are_the_counted_ones(output, config):
+    o = output.data["odometry"]
+    u = np.random.default_rng(config.seed).uniform(
+        -1.0, 1.0, (config.trajectories, config.steps, 2)
+    )
+    assert set(o["implementations"]) == set(config.implementations)
+    for name in config.implementations:
+        odo = digital.FixedPointOdometer.implementation(
+            name,
+            16,
+            dt=config.dt,
+            position_range=0.1 * config.steps * config.dt,
+            rounding=config.rounding,
+            overflow=config.overflow,
+        )
+        e = o["implementations"][name][16]
+        count = odo.step_ops()
+        count = count.path("arc") if odo.form == "thesis" else count
+        s = digital.cost_summary(count)
+        assert e["ops"] == {k: v for k, v in s["ops"].items() if v}
+        assert e["cycles"] == s["cycles"] and e["energy_j"] == s["energy_j"]
+        assert (e["rom_bytes"], e["ram_bytes"]) == (odo.rom_bytes(), odo.ram_bytes())
+        run = jax.jit(lambda o, u: o.run(u, o.dt).pose)
+        snr = [
+            float(
+                robot.position_snr(run(odo, u[i]), robot.odometry_closed_form(u[i], dt=config.dt))
+            )
+            for i in range(config.trajectories)
+        ]
+        assert e["snr"] == pytest.approx(float(np.median(snr)), rel=1e-12)
+    ok = {n: e[16] for n, e in o["implementations"].items() if e[16]["snr"] >= 256.0}
+    best = min(ok, key=lambda n: ok[n]["energy_j"]["thesis"]) if ok else None
+    assert o["best"][16] == best
+    assert o["implementations"]["thesis_taylor"][16]["ops"] == o["ops"]  # the default twin
