@@ -65,25 +65,24 @@ def record_constant(*, n, word):
 
 
 @contextlib.contextmanager
+def _collecting(sinks):
+    """A fresh list that every record made inside the block is appended to."""
+    sink = []
+    token = sinks.set((*sinks.get(), sink))
+    try:
+        yield sink
+    finally:
+        sinks.reset(token)
+
+
 def recording_constants():
     """Collect (count, word) of every constant made inside the block."""
-    sink = []
-    token = _constant_sinks.set((*_constant_sinks.get(), sink))
-    try:
-        yield sink
-    finally:
-        _constant_sinks.reset(token)
+    return _collecting(_constant_sinks)
 
 
-@contextlib.contextmanager
 def recording_ops():
     """Collect the :class:`OpRecord` of every operation traced or run inside the block."""
-    sink = []
-    token = _op_sinks.set((*_op_sinks.get(), sink))
-    try:
-        yield sink
-    finally:
-        _op_sinks.reset(token)
+    return _collecting(_op_sinks)
 
 
 @contextlib.contextmanager

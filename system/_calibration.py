@@ -26,8 +26,6 @@ import jax.numpy as jnp
 from analog import fit, fitting_error, trim_multiplier, trim_tail_currents, validate
 from robot import odometry_closed_form
 
-MULTIPLIERS = (("mult_x", "cosine"), ("mult_y", "sine"))  # (multiplier, its shaper input)
-
 
 def scaled_area(odometer, factor):
     """Shaper and multiplier devices with W and L scaled by sqrt(factor) (area x factor)."""
@@ -56,7 +54,7 @@ def scaled_energy(odometer, scale):
 
     o = scaled(odometer, lambda m: (m.converter_left.i_full_scale, m.converter_right.i_full_scale))
     o = scaled(o, lambda m: (m.sine.pairs.i_bias, m.cosine.pairs.i_bias, m.cosine.i_sink))
-    for name, _ in MULTIPLIERS:
+    for name, _ in odometer.multiplier_feeds():
         o = scaled(
             o, lambda m, n=name: (getattr(m, n).i_x, getattr(m, n).i_y, getattr(m, n).i_floor)
         )
@@ -124,7 +122,7 @@ def trim_die(die, nominal):
         die,
         (trim_tail_currents(die.sine), trim_tail_currents(die.cosine)),
     )
-    for name, shaper in MULTIPLIERS:
+    for name, shaper in nominal.multiplier_feeds():
         peak = 1.05 * fitting_error(getattr(nominal, shaper)).amplitude_a
         mult = trim_multiplier(
             getattr(die, name), peak, nominal.i_v_peak(), i_x_nominal=getattr(nominal, name).i_x
@@ -139,7 +137,7 @@ def trim_knobs(o):
     stay at their least-squares trim: with them free the fit learns the calibration
     commands rather than the die."""
     knobs = [o.motor_map_v.ratio, o.motor_map_omega.ratio]
-    for name, _ in MULTIPLIERS:
+    for name, _ in o.multiplier_feeds():
         m = getattr(o, name)
         knobs += [m.i_offset_1, m.i_offset_2, m.i_offset_out, m.i_x]
     return tuple(knobs)
@@ -149,7 +147,7 @@ def _knob_scales(o):
     """Offsets are additive (bounded to +-20 nA around the trimmed value), the rest log."""
     span = 20e-9
     specs = ["log"] * 2
-    for name, _ in MULTIPLIERS:
+    for name, _ in o.multiplier_feeds():
         m = getattr(o, name)
         specs += [(x - span, x + span) for x in (m.i_offset_1, m.i_offset_2, m.i_offset_out)]
         specs.append("log")

@@ -83,11 +83,13 @@ class Composite(analog.Block):
         return out._own_mismatch(normals, process)
 
     def replace(self, **changes):
-        """A copy with fields replaced, validated like a new composite (blocks included)."""
+        """A copy with fields replaced, validated like a new composite, the blocks passed in
+        included (one built by ``eqx.tree_at`` was never checked)."""
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
             raise ValueError(f"{type(self).__name__} has no field(s) {sorted(unknown)}")
-        return analog.validate(_with_fields(self, changes, construct=True))
+        analog.validate(list(changes.values()))
+        return _with_fields(self, changes, construct=True)
 
 
 def _with_fields(module, changes, *, construct=False):

@@ -171,7 +171,8 @@ class AnalogOdometer(Composite, AbstractOdometer):
         self.netlist.check_blocks(self)
         _stages(self.netlist)  # raises if the wiring cannot be simulated in stages
         # Operating point: the currents feeding each multiplier must stay inside its range.
-        for mult, shaper in self._multiplier_feeds():
+        for mult_name, shaper_name in self.multiplier_feeds():
+            shaper, mult = getattr(self, shaper_name), getattr(self, mult_name)
             peak = concrete(jnp.max(jnp.abs(shaper(jnp.linspace(0.9, 3.1, 221)))))
             i_x = concrete(mult.i_x)
             if peak is not None and i_x is not None and np.any(peak >= 0.95 * i_x):
@@ -255,15 +256,15 @@ class AnalogOdometer(Composite, AbstractOdometer):
         """The signals that depend only on the duty cycles: constant over a command."""
         return _stages(self.netlist).drive
 
-    def _multiplier_feeds(self):
-        """(multiplier, the shaper driving its first input) for each multiplier."""
-        pairs = []
-        for e in self.netlist.entries:
-            block = getattr(self, e.block)
-            if isinstance(block, GilbertMultiplier):
-                shaper = getattr(self, self.netlist.connection(e.sources[0]).block)
-                pairs.append((block, shaper))
-        return pairs
+    def multiplier_feeds(self):
+        """(multiplier, the shaper driving its first input) block names for each
+        multiplier, in netlist order: read from the wiring, so trims and checks follow a
+        rewiring."""
+        return tuple(
+            (e.block, self.netlist.connection(e.sources[0]).block)
+            for e in self.netlist.entries
+            if isinstance(e, Connection) and isinstance(getattr(self, e.block), GilbertMultiplier)
+        )
 
     def motor_map(self):
         """The 2x2 C (m/s and rad/s per unit duty) that the nominal scales implement."""
@@ -534,7 +535,7 @@ def _stages(netlist):
     quadrature = tuple(n for n in netlist.nodes if n is not heading)
     fed_back = {n.voltage for n in quadrature}
     for e in netlist.entries:
-        if fed_back & (netlist.depends_on(e.out) | set(e.sources)):
+        if fed_back & netlist.depends_on(e.out):
             raise ValueError(
                 f"{e.out!r} depends on a position node {sorted(fed_back)}: the simulator "
                 "advances x and y last and lets nothing depend on them"
